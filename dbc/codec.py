@@ -163,6 +163,7 @@ class Codec:
         self._protected = frozenset(
             msg.frame_id for msg in self._by_name.values() if _is_protected(msg)
         )
+        self._limits: dict[str, Mapping[str, tuple[float, float]]] = {}
         self._tx_counter: dict[int, int] = {}
         self._rx_counter: dict[int, int] = {}
         self.rx_rejected: Counter[str] = Counter()  # reason -> count
@@ -199,12 +200,38 @@ class Codec:
         return self._origin[name]
 
     # --- transmit -------------------------------------------------------------------------
+    def limits(self, name: str) -> Mapping[str, tuple[float, float]]:
+        """``{signal: (minimum, maximum)}`` of a message, from the DBC."""
+        cached = self._limits.get(name)
+        if cached is None:
+            cached = {
+                s.name: (float(s.minimum), float(s.maximum))
+                for s in self.message(name).signals
+                if s.minimum is not None and s.maximum is not None
+            }
+            self._limits[name] = cached
+        return cached
+
     def encode(
-        self, name: str, signals: Mapping[str, Any], *, timestamp: float = 0.0
+        self,
+        name: str,
+        signals: Mapping[str, Any],
+        *,
+        timestamp: float = 0.0,
+        saturate: bool = False,
     ) -> can.Message:
-        """Encode ``signals`` (physical values) as a frame; E2E fields are filled in here."""
+        """Encode ``signals`` (physical values) as a frame; E2E fields are filled in here.
+
+        ``saturate`` clips values to the DBC's min/max first, as a sensor saturates at the
+        end of its output range; without it a value out of range raises :class:`DbcError`.
+        """
         msg = self.message(name)
         values = dict(signals)
+        if saturate:
+            for sig, (lo, hi) in self.limits(name).items():
+                value = values.get(sig)
+                if value is not None:
+                    values[sig] = lo if value < lo else hi if value > hi else value
         protected = msg.frame_id in self._protected
         if protected:
             counter = self._tx_counter.get(msg.frame_id, -1) + 1

@@ -1,0 +1,275 @@
+"""Run one scenario closed-loop in one of the three clocks and judge it.
+
+- ``inprocess``: plant and ECU nodes in this process on python-can's ``virtual`` bus, stepped by
+  one loop on simulated time (the same frame order as lockstep, hence the same numbers);
+- ``lockstep``: ``aeb-plant`` and ``aeb-ecu`` (or an external DUT) as OS processes on the
+  multi-process bus; the plant is the time master (HIL_Tick / HIL_TickDone);
+- ``realtime``: the same processes, each on its own monotonic clock.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from dbc.codec import Codec
+from ecu_emulator.node import EcuNode, make_params
+from hil_runner.errors import HilError
+from hil_runner.scenario import Scenario
+from hil_runner.verdict import judge
+from plant.node import PlantConfig, PlantNode
+
+PROCESS_POLL_S = 0.05
+NODE_START_TIMEOUT_S = 60.0  # Python start-up is slow on emulated CPUs (the vcan0 VM)
+
+
+@dataclass
+class RunResult:
+    """The result JSON of a run (``record``) and the ground truth behind it (``truth``)."""
+
+    record: dict[str, Any]
+    truth: dict[str, Any] = field(repr=False)
+    trace_frames: int | None = None
+
+
+def result_record(scenario: Scenario, truth: Mapping[str, Any]) -> dict[str, Any]:
+    verdict = judge(truth)
+    record: dict[str, Any] = {
+        "system": scenario.system,
+        "field": scenario.field,
+        "mu": scenario.mu,
+        "mu_map": scenario.effective_mu_map,
+        "ego_kph": scenario.ego_kph,
+        "target_kph": scenario.target_kph,
+        "latency_ms": scenario.latency_ms,
+        "loss": scenario.loss,
+        "seed": scenario.seed,
+        "mode": scenario.mode,
+        **verdict,
+        "end_reason": str(truth.get("end_reason", "")),
+    }
+    for key in ("first_trigger", "first_stage", "brake_command_timeouts", "ecu_rejected"):
+        if key in truth:
+            record[key] = truth[key]
+    return record
+
+
+def run(
+    scenario: Scenario,
+    *,
+    bus_config: Mapping[str, Any] | None = None,
+    trace: str | Path | None = None,
+    dut_cmd: str | None = None,
+    dut_external: bool = False,
+) -> RunResult:
+    """Run ``scenario`` in its mode and return the verdict (the Python API the CLI uses)."""
+    if scenario.mode == "inprocess":
+        if dut_external:
+            raise HilError("--dut external needs --mode lockstep or realtime (separate processes)")
+        return run_inprocess(scenario, trace=trace)
+    return run_processes(
+        scenario, bus_config=bus_config, trace=trace, dut_cmd=dut_cmd, dut_external=dut_external
+    )
+
+
+# --- inprocess ---------------------------------------------------------------------------------
+def run_inprocess(scenario: Scenario, *, trace: str | Path | None = None) -> RunResult:
+    channel = f"aeb-hil-{uuid.uuid4().hex}"
+    with ExitStack() as stack:
+        plant_bus = stack.enter_context(can.Bus(interface="virtual", channel=channel))
+        ecu_bus = stack.enter_context(can.Bus(interface="virtual", channel=channel))
+        recorder = None
+        if trace is not None:
+            from hil_runner.trace import TraceRecorder
+
+            rec_bus = stack.enter_context(can.Bus(interface="virtual", channel=channel))
+            recorder = stack.enter_context(TraceRecorder(rec_bus, trace))
+        plant = PlantNode(plant_bus, Codec(), PlantConfig.from_scenario(scenario))
+        ecu = EcuNode(ecu_bus, Codec(), make_params(scenario.system))
+        plant.start()
+        while True:
+            if plant.ecu_tick_due:
+                now_s = plant.now_s
+                while (msg := ecu_bus.recv(timeout=0)) is not None:
+                    ecu.on_frame(msg, now_s)
+                ecu.tick(now_s)
+                plant.poll()
+            if plant.finished:
+                break
+            plant.step()
+        truth = plant.truth()
+        truth["ecu_rejected"] = dict(ecu.rejected)
+        count = None
+        if recorder is not None:
+            recorder.drain()
+            count = recorder.count
+    return RunResult(result_record(scenario, truth), truth, count)
+
+
+# --- separate processes --------------------------------------------------------------------------
+def _bus_args(config: Mapping[str, Any]) -> list[str]:
+    args = ["-i", str(config["interface"]), "-c", str(config["channel"])]
+    extra = {k: v for k, v in config.items() if k not in ("interface", "channel")}
+    if extra:
+        args += ["--bus-kwargs", *(f"{k}={v}" for k, v in extra.items())]
+    return args
+
+
+def _node_command(module: str) -> list[str]:
+    return [sys.executable, "-m", module]
+
+
+class _Processes:
+    """Child processes of a run, each in its own session so that nothing is left behind."""
+
+    def __init__(self) -> None:
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, argv: Sequence[str], log: Path) -> subprocess.Popen[bytes]:
+        out = log.open("wb")
+        try:
+            proc = subprocess.Popen(
+                list(argv), stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+            )
+        except OSError as exc:
+            raise HilError(f"cannot start {name} ({shlex.join(argv)}): {exc}") from None
+        finally:
+            out.close()
+        self.procs[name] = proc
+        return proc
+
+    def dead(self) -> tuple[str, int] | None:
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None:
+                return name, code
+        return None
+
+    def stop_all(self, grace_s: float = 2.0) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                _signal_group(proc, 15)
+        deadline = time.monotonic() + grace_s
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(proc, 9)
+                proc.wait()
+
+
+def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _tail(path: Path, lines: int = 5) -> str:
+    try:
+        text = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return " | ".join(text[-lines:])
+
+
+def run_processes(
+    scenario: Scenario,
+    *,
+    bus_config: Mapping[str, Any] | None = None,
+    trace: str | Path | None = None,
+    dut_cmd: str | None = None,
+    dut_external: bool = False,
+    on_progress: Callable[[str], None] | None = None,
+) -> RunResult:
+    from hil_runner.transport import default_bus_session, open_bus
+
+    with ExitStack() as stack:
+        config = stack.enter_context(default_bus_session(bus_config))
+        workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="aeb-hil-run-")))
+        procs = _Processes()
+        stack.callback(procs.stop_all)
+        recorder = None
+        if trace is not None:
+            from hil_runner.trace import TraceRecorder
+
+            rec_bus = stack.enter_context(open_bus(config))
+            recorder = stack.enter_context(TraceRecorder(rec_bus, trace, threaded=True))
+        bus_args = _bus_args(config)
+        mode = scenario.mode
+        if dut_external:
+            if dut_cmd:
+                procs.start("DUT", shlex.split(dut_cmd), workdir / "dut.log")
+        else:
+            procs.start(
+                "ECU",
+                [
+                    *_node_command("ecu_emulator.node"),
+                    "--system",
+                    scenario.system,
+                    "--mode",
+                    mode,
+                    *bus_args,
+                ],
+                workdir / "ecu.log",
+            )
+        truth_path = workdir / "truth.npz"
+        plant = procs.start(
+            "plant",
+            [
+                *_node_command("plant.node"),
+                "--mode",
+                mode,
+                "--scenario",
+                json.dumps(scenario.to_dict()),
+                "--truth",
+                str(truth_path),
+                *bus_args,
+            ],
+            workdir / "plant.log",
+        )
+        deadline = time.monotonic() + NODE_START_TIMEOUT_S + 20 * scenario.max_duration_s
+        while plant.poll() is None:
+            dead = procs.dead()
+            if dead is not None and dead[0] != "plant":
+                name, code = dead
+                log = workdir / ("dut.log" if name == "DUT" else "ecu.log")
+                raise HilError(
+                    f"{name} process exited with status {code} during the run: {_tail(log)}"
+                )
+            if time.monotonic() > deadline:
+                raise HilError("run timed out: the plant did not finish")
+            time.sleep(PROCESS_POLL_S)
+        if plant.returncode != 0:
+            raise HilError(
+                f"plant exited with status {plant.returncode}: {_tail(workdir / 'plant.log')}"
+            )
+        procs.stop_all()
+        truth = load_truth(truth_path)
+        count = None
+        if recorder is not None:
+            recorder.drain()
+            count = recorder.count
+    return RunResult(result_record(scenario, truth), truth, count)
+
+
+def load_truth(path: Path) -> dict[str, Any]:
+    with np.load(path, allow_pickle=False) as data:
+        truth: dict[str, Any] = {k: data[k] for k in data.files if k != "meta"}
+        meta = json.loads(str(data["meta"]))
+    truth.update(meta)
+    return truth

@@ -1,0 +1,130 @@
+"""Judge a run from the plant's ground truth (pure, numpy): the result JSON of one run.
+
+Definitions (ARCHITECTURE.md "Judging a run"):
+- collision: the two vehicle rectangles overlap at some instant;
+- impact_speed_kph: ego speed at the first overlap (0.0 when there was none: the Euro NCAP
+  CCCscp pass criterion is an impact speed of 0);
+- min_gap_m: smallest distance between the two rectangles (0.0 on collision);
+- brake_start_distance_m: ego front to the conflict point (crossing of the two paths) when the
+  ECU first requested braking (null if never);
+- stop_distance_m: ego front to the near edge of the target's swept path when the ego came to
+  rest (positive = stopped short of it; null if it did not stop before reaching it);
+- peak_decel_mps2, peak_jerk_mps3: of the ego's longitudinal motion, jerk taken on the
+  acceleration averaged over 10 ms windows (the IMU rate) so that ABS pressure cycles show but
+  single-step integration noise does not.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+STOP_SPEED_MPS = 0.05
+JERK_WINDOW_S = 0.010
+
+
+def rectangle_corners(x: Array, y: Array, heading: Array, length: float, width: float) -> Array:
+    """Corners (T, 4, 2) of rectangles centred at (x, y) with the given heading."""
+    c, s = np.cos(heading), np.sin(heading)
+    hl, hw = length / 2.0, width / 2.0
+    local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+    cx = x[:, None] + local[None, :, 0] * c[:, None] - local[None, :, 1] * s[:, None]
+    cy = y[:, None] + local[None, :, 0] * s[:, None] + local[None, :, 1] * c[:, None]
+    return np.stack([cx, cy], axis=-1)
+
+
+def _points_to_segments(points: Array, seg_a: Array, seg_b: Array) -> Array:
+    """Min distance (T,) from each of P points (T,P,2) to each of S segments (T,S,2)->(T,S,2)."""
+    d = seg_b - seg_a  # (T,S,2)
+    rel = points[:, :, None, :] - seg_a[:, None, :, :]  # (T,P,S,2)
+    denom = np.maximum(np.sum(d * d, axis=-1), 1e-12)[:, None, :]
+    t = np.clip(np.sum(rel * d[:, None, :, :], axis=-1) / denom, 0.0, 1.0)
+    closest = seg_a[:, None, :, :] + t[..., None] * d[:, None, :, :]
+    dist = np.linalg.norm(points[:, :, None, :] - closest, axis=-1)
+    return np.asarray(dist.min(axis=(1, 2)), dtype=np.float64)
+
+
+def _overlap(a: Array, b: Array) -> npt.NDArray[np.bool_]:
+    """Separating-axis test for convex quads, vectorised over time: True where they overlap."""
+    overlap = np.ones(a.shape[0], dtype=bool)
+    for poly in (a, b):
+        for i in range(2):  # rectangles: two edge normals each
+            edge = poly[:, i + 1] - poly[:, i]
+            axis = np.stack([-edge[:, 1], edge[:, 0]], axis=-1)
+            pa = np.einsum("tkc,tc->tk", a, axis)
+            pb = np.einsum("tkc,tc->tk", b, axis)
+            separated = (pa.max(axis=1) < pb.min(axis=1)) | (pb.max(axis=1) < pa.min(axis=1))
+            overlap &= ~separated
+    return overlap
+
+
+def rectangle_gap(a: Array, b: Array) -> Array:
+    """Distance (T,) between two rectangles given by corners (T,4,2); 0 where they overlap."""
+    edges_a, edges_b = np.roll(a, -1, axis=1), np.roll(b, -1, axis=1)
+    gap = np.minimum(_points_to_segments(a, b, edges_b), _points_to_segments(b, a, edges_a))
+    return np.where(_overlap(a, b), 0.0, gap)
+
+
+def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
+    """The verdict of one run from ground-truth arrays (keys as written by the plant node)."""
+    t = np.asarray(truth["t_s"], dtype=float)
+    ego_speed = np.asarray(truth["ego_speed_mps"], dtype=float)
+    ego = rectangle_corners(
+        np.asarray(truth["ego_x_m"], dtype=float),
+        np.asarray(truth["ego_y_m"], dtype=float),
+        np.asarray(truth["ego_heading_rad"], dtype=float),
+        float(truth["ego_length_m"]),
+        float(truth["ego_width_m"]),
+    )
+    target = rectangle_corners(
+        np.asarray(truth["target_x_m"], dtype=float),
+        np.asarray(truth["target_y_m"], dtype=float),
+        np.asarray(truth["target_heading_rad"], dtype=float),
+        float(truth["target_length_m"]),
+        float(truth["target_width_m"]),
+    )
+    gap = rectangle_gap(ego, target)
+    hit = np.flatnonzero(gap <= 0.0)
+    collision = hit.size > 0
+    impact_speed_kph = float(ego_speed[hit[0]] * 3.6) if collision else 0.0
+
+    front_to_conflict = np.asarray(truth["ego_front_to_conflict_m"], dtype=float)
+    front_to_path = np.asarray(truth["ego_front_to_path_m"], dtype=float)
+    braking = np.asarray(truth["brake_request_active"], dtype=bool)
+    first_brake = np.flatnonzero(braking)
+    brake_start = float(front_to_conflict[first_brake[0]]) if first_brake.size else None
+
+    stop_distance = None
+    stopped = np.flatnonzero(ego_speed <= STOP_SPEED_MPS)
+    if stopped.size and (not collision or stopped[0] < hit[0]):
+        d = float(front_to_path[stopped[0]])
+        stop_distance = d if d >= 0.0 else None
+
+    accel = np.asarray(truth["ego_accel_mps2"], dtype=float)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.001
+    window = max(1, round(JERK_WINDOW_S / dt))
+    usable = (accel.size // window) * window
+    if usable >= 2 * window:
+        smooth = accel[:usable].reshape(-1, window).mean(axis=1)
+        jerk = np.abs(np.diff(smooth)) / (window * dt)
+        peak_jerk = float(jerk.max())
+    else:
+        peak_jerk = 0.0
+    end = np.flatnonzero(gap <= 0.0)[0] + 1 if collision else t.size
+    peak_decel = float(max(0.0, -accel[:end].min())) if accel.size else 0.0
+    return {
+        "collision": bool(collision),
+        "impact_speed_kph": impact_speed_kph,
+        "min_gap_m": float(gap.min()) if gap.size else math.nan,
+        "aeb_activated": bool(first_brake.size),
+        "brake_start_distance_m": brake_start,
+        "stop_distance_m": stop_distance,
+        "peak_decel_mps2": peak_decel,
+        "peak_jerk_mps3": peak_jerk,
+        "duration_s": float(t[-1]) if t.size else 0.0,
+    }
