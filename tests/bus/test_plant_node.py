@@ -111,7 +111,7 @@ def test_radar_sees_the_crossing_target_in_the_open_field(braking_run) -> None:
 
 
 def test_v2x_frames_carry_the_target_and_its_age() -> None:
-    plant, frames, _ = drive(PlantConfig(seed=1, latency_s=0.05), script_ecu=False)
+    _, frames, _ = drive(PlantConfig(seed=1, latency_s=0.05), script_ecu=False)
     pos, motion = frames["V2X_RemotePos"], frames["V2X_RemoteMotion"]
     assert len(pos) == len(motion) >= 20
     ages = [f.signals["MsgAge"] for f in motion]
