@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES = (
     "hil_runner.busload",  # hil busload
     "hil_runner.trace",  # hil trace record|decode|stats
     "hil_runner.commands",  # hil run|sweep|report
+    "hil_runner.vm",  # hil vm: a command next to a real vcan0 in a QEMU guest
 )
 
 #: exceptions reported as "error: ..." with exit status 1 (a traceback only with --debug)
