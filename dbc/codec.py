@@ -15,6 +15,7 @@ anything else ``WRONG_SEQUENCE`` (not fresh; the next frame in sequence is fresh
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -119,6 +120,97 @@ class Frame:
         return self.e2e.fresh
 
 
+@dataclass(frozen=True, slots=True)
+class _SignalLayout:
+    name: str
+    start: int
+    length: int
+    mask: int
+    signed: bool
+    conversion: Any  # the signal's own cantools conversion: same rounding and scaling
+    identity: bool  # scale 1, offset 0, integer raw: raw value is the physical value
+    minimum: float
+    maximum: float
+    tolerance: float  # half a raw step
+
+
+@dataclass(frozen=True, slots=True)
+class _Meta:
+    name: str
+    frame_id: int
+    length: int
+    protected: bool
+    layout: _Layout | None
+    message: Any  # cantools Message
+
+
+class _Layout:
+    """A message's signals precompiled from the DBC for fast packing (Intel byte order).
+
+    Encoding and decoding give byte-for-byte what cantools gives (tests/property/test_codec.py)
+    with the same strict range checks, at a fraction of the cost per frame.
+    """
+
+    __slots__ = ("length", "signals")
+
+    def __init__(self, msg: cantools.database.Message) -> None:
+        self.length = int(msg.length)
+        self.signals = tuple(
+            _SignalLayout(
+                s.name,
+                int(s.start),
+                int(s.length),
+                (1 << int(s.length)) - 1,
+                bool(s.is_signed),
+                s.conversion,
+                s.scale == 1 and s.offset == 0 and not s.is_float and not s.choices,
+                float(s.minimum) if s.minimum is not None else -math.inf,
+                float(s.maximum) if s.maximum is not None else math.inf,
+                abs(float(s.scale)) / 2,
+            )
+            for s in msg.signals
+        )
+
+    @staticmethod
+    def supports(msg: cantools.database.Message) -> bool:
+        return not msg.is_multiplexed() and all(
+            s.byte_order == "little_endian" and not s.is_float for s in msg.signals
+        )
+
+    def encode(self, name: str, values: Mapping[str, Any]) -> bytearray:
+        word = 0
+        for sig in self.signals:
+            try:
+                value = values[sig.name]
+            except KeyError:
+                raise DbcError(f"cannot encode {name}: signal {sig.name} missing") from None
+            if isinstance(value, str):
+                raw = sig.conversion.choice_to_number(value)
+            else:
+                if not sig.minimum <= value <= sig.maximum:
+                    raise DbcError(
+                        f"cannot encode {name}: {sig.name} = {value!r} outside "
+                        f"[{sig.minimum:g}, {sig.maximum:g}]"
+                    )
+                raw = round(value) if sig.identity else sig.conversion.numeric_scaled_to_raw(value)
+            word |= (int(raw) & sig.mask) << sig.start
+        return bytearray(word.to_bytes(self.length, "little"))
+
+    def decode(self, data: bytes) -> dict[str, Any] | None:
+        """Physical values, or None when a value lies outside the DBC's min/max."""
+        word = int.from_bytes(data, "little")
+        out: dict[str, Any] = {}
+        for sig in self.signals:
+            raw = (word >> sig.start) & sig.mask
+            if sig.signed and raw >> (sig.length - 1):
+                raw -= 1 << sig.length
+            value = raw if sig.identity else sig.conversion.raw_to_scaled(raw, False)
+            if not sig.minimum - sig.tolerance <= value <= sig.maximum + sig.tolerance:
+                return None
+            out[sig.name] = value
+        return out
+
+
 def load_database(path: str | Path, strict: bool = True) -> cantools.database.Database:
     """Load one DBC, turning every parse problem into a one-line :class:`DbcError`."""
     path = Path(path)
@@ -164,6 +256,18 @@ class Codec:
             msg.frame_id for msg in self._by_name.values() if _is_protected(msg)
         )
         self._limits: dict[str, Mapping[str, tuple[float, float]]] = {}
+        self._meta_by_name = {
+            m.name: _Meta(
+                m.name,
+                int(m.frame_id),
+                int(m.length),
+                m.frame_id in self._protected,
+                _Layout(m) if _Layout.supports(m) else None,
+                m,
+            )
+            for m in self._by_name.values()
+        }
+        self._meta_by_id = {meta.frame_id: meta for meta in self._meta_by_name.values()}
         self._tx_counter: dict[int, int] = {}
         self._rx_counter: dict[int, int] = {}
         self.rx_rejected: Counter[str] = Counter()  # reason -> count
@@ -225,29 +329,35 @@ class Codec:
         ``saturate`` clips values to the DBC's min/max first, as a sensor saturates at the
         end of its output range; without it a value out of range raises :class:`DbcError`.
         """
-        msg = self.message(name)
+        meta = self._meta_by_name.get(name)
+        if meta is None:
+            self.message(name)  # raises UnknownMessageError
+            raise AssertionError
         values = dict(signals)
         if saturate:
             for sig, (lo, hi) in self.limits(name).items():
                 value = values.get(sig)
                 if value is not None:
                     values[sig] = lo if value < lo else hi if value > hi else value
-        protected = msg.frame_id in self._protected
-        if protected:
-            counter = self._tx_counter.get(msg.frame_id, -1) + 1
-            counter %= COUNTER_MODULO
-            self._tx_counter[msg.frame_id] = counter
+        if meta.protected:
+            counter = (self._tx_counter.get(meta.frame_id, -1) + 1) % COUNTER_MODULO
+            self._tx_counter[meta.frame_id] = counter
             values[COUNTER_SIGNAL] = counter
             values[CHECKSUM_SIGNAL] = 0
-        try:
-            data = bytearray(msg.encode(values, scaling=True, padding=False, strict=True))
-        except Exception as exc:
-            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise DbcError(f"cannot encode {name}: {text}") from None
-        if protected:
-            data[0] = e2e_checksum(msg.frame_id, data)
+        if meta.layout is not None:
+            data = meta.layout.encode(name, values)
+        else:
+            try:
+                data = bytearray(
+                    meta.message.encode(values, scaling=True, padding=False, strict=True)
+                )
+            except Exception as exc:
+                text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise DbcError(f"cannot encode {name}: {text}") from None
+        if meta.protected:
+            data[0] = e2e_checksum(meta.frame_id, data)
         return can.Message(
-            arbitration_id=msg.frame_id,
+            arbitration_id=meta.frame_id,
             is_extended_id=False,
             data=data,
             timestamp=timestamp,
@@ -264,28 +374,35 @@ class Codec:
         if frame.is_error_frame or frame.is_remote_frame:
             self.rx_rejected["error-frame" if frame.is_error_frame else "remote-frame"] += 1
             return None
-        msg = self._by_id.get(frame.arbitration_id) if not frame.is_extended_id else None
-        if msg is None:
+        meta = None if frame.is_extended_id else self._meta_by_id.get(frame.arbitration_id)
+        if meta is None:
             self.rx_rejected["unknown-id"] += 1
             return None
         data = bytes(frame.data)
-        if len(data) != msg.length:
-            return self._reject(msg, E2EStatus.BAD_LENGTH, frame.timestamp)
+        if len(data) != meta.length:
+            return self._reject(meta, E2EStatus.BAD_LENGTH, frame.timestamp)
         status = E2EStatus.NOT_PROTECTED
         gap = 0
-        if msg.frame_id in self._protected:
-            if data[0] != e2e_checksum(msg.frame_id, data):
-                return self._reject(msg, E2EStatus.BAD_CRC, frame.timestamp)
-            status, gap = self._check_counter(msg.frame_id, data[1] & 0x0F)
+        if meta.protected:
+            if data[0] != e2e_checksum(meta.frame_id, data):
+                return self._reject(meta, E2EStatus.BAD_CRC, frame.timestamp)
+            status, gap = self._check_counter(meta.frame_id, data[1] & 0x0F)
             if not status.fresh:
-                return self._reject(msg, status, frame.timestamp)
-        try:
-            values = msg.decode(data, decode_choices=choices, scaling=True)
-        except Exception:
-            return self._reject(msg, E2EStatus.BAD_VALUE, frame.timestamp)
-        if not _within_limits(msg, values):
-            return self._reject(msg, E2EStatus.BAD_VALUE, frame.timestamp)
-        return Frame(msg.name, msg.frame_id, values, status, frame.timestamp, gap)
+                return self._reject(meta, status, frame.timestamp)
+        layout = None if choices else meta.layout
+        values: Mapping[str, Any] | None
+        if layout is not None:
+            values = layout.decode(data)
+        else:
+            try:
+                values = meta.message.decode(data, decode_choices=choices, scaling=True)
+            except Exception:
+                values = None
+            if values is not None and not _within_limits(meta.message, values):
+                values = None
+        if values is None:
+            return self._reject(meta, E2EStatus.BAD_VALUE, frame.timestamp)
+        return Frame(meta.name, meta.frame_id, values, status, frame.timestamp, gap)
 
     def _check_counter(self, frame_id: int, counter: int) -> tuple[E2EStatus, int]:
         last = self._rx_counter.get(frame_id)
@@ -303,9 +420,9 @@ class Codec:
             return E2EStatus.OK_SOME_LOST, delta - 1
         return E2EStatus.WRONG_SEQUENCE, 0
 
-    def _reject(self, msg: cantools.database.Message, status: E2EStatus, ts: float) -> Frame:
+    def _reject(self, meta: _Meta, status: E2EStatus, ts: float) -> Frame:
         self.rx_rejected[status.value] += 1
-        return Frame(msg.name, msg.frame_id, {}, status, ts)
+        return Frame(meta.name, meta.frame_id, {}, status, ts)
 
     def reset_rx(self) -> None:
         """Forget receive counters (the next frame of each ID is INITIAL again)."""
