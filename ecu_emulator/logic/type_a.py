@@ -1,0 +1,167 @@
+"""Connected system Type A: commercial logic + V2X TTC + braking-distance trigger.
+
+Paper, "Connected System Model: Type A": the braking logic and its parameters are unchanged
+(the commercial ECU is not modified); the TTC is also computed from the 5G (V2V) states, and a
+second trigger compares the braking distance with the distance to the collision point. The
+braking distance follows the staged scheme (figure "Scheme of Commercial AEB Logic"), each
+stage's deceleration capped by ``μ_map·g`` from the active friction map (figure "Modification
+of Braking Scheme"), and is computed by numerical integration.
+
+Our integration (documented additions):
+
+* the brake actuator is modelled as a dead time ``T_d`` followed by a first-order lag ``τ`` on
+  the deceleration (``T_d`` = 40 ms, ``τ`` = 80 ms: the plant's brake hydraulics have ~40 ms
+  dead time and a 60-100 ms time constant; we take the middle), starting from zero
+  deceleration;
+* it includes the 300 ms Level A phase of stage B and follows the same stage selection as the
+  radar state machine (``RadarAebParams.stage_from_start_speed``);
+* fixed step ``integration_step_s`` = 5 ms, the lag discretised exactly (zero-order hold on the
+  delayed command), trapezoidal speed/position update, the stop instant interpolated inside the
+  last step.
+
+Trigger: ``braking_distance + margin >= distance from the ego front to the collision point``,
+with ``margin`` = 2 m (assumption). Only a V2X conflict (eq. 5.11 satisfied, activation criteria
+met) has a collision point, so a vehicle that passes more than δ before/after the ego never
+triggers. Either trigger (V2X TTC < 1.5 s or braking distance) starts the staged braking.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from ecu_emulator.logic.enums import AebTrigger
+from ecu_emulator.logic.radar_aeb import (
+    RadarAebParams,
+    StagedInputs,
+    StagedOutputs,
+    StagedState,
+    radar_trigger,
+    staged_level,
+    step_staged,
+)
+
+GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True, slots=True)
+class TypeAParams:
+    """Type A parameters (the staged levels themselves come from :class:`RadarAebParams`)."""
+
+    margin_m: float = 2.0  # assumption: braking distance + margin >= distance to conflict point
+    actuator_dead_time_s: float = 0.04  # plant brake hydraulics: ~40 ms dead time
+    actuator_time_constant_s: float = 0.08  # plant brake hydraulics: 60-100 ms, middle value
+    integration_step_s: float = 0.005  # numerical integration step
+    max_integration_time_s: float = 30.0  # safety bound on the integration loop
+    mu_default: float = 0.85  # used when the friction map gives no value (paper's "normal" mu)
+    gravity_mps2: float = GRAVITY_MPS2
+
+    def __post_init__(self) -> None:
+        for name in ("margin_m", "actuator_dead_time_s", "actuator_time_constant_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0")
+        for name in ("integration_step_s", "max_integration_time_s", "mu_default", "gravity_mps2"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0")
+        if self.integration_step_s > 0.05:
+            raise ValueError("integration_step_s must be <= 0.05 s")
+
+
+def braking_distance_m(
+    speed_mps: float, mu: float, radar: RadarAebParams, params: TypeAParams
+) -> float:
+    """Distance to standstill of the staged scheme with μ-capped levels and the actuator model.
+
+    Returns 0 for a non-positive speed and ``inf`` for a non-positive/non-finite μ or speed.
+    """
+    if not math.isfinite(speed_mps) or not math.isfinite(mu) or mu <= 0.0:
+        return math.inf
+    if speed_mps <= 0.0:
+        return 0.0
+    h = params.integration_step_s
+    cap = mu * params.gravity_mps2  # figure "Modification of Braking Scheme": level <= mu*g
+    n_delay = round(params.actuator_dead_time_s / h)
+    tau = params.actuator_time_constant_s
+    decay = math.exp(-h / tau) if tau > 0.0 else 0.0
+    n_max = math.ceil(params.max_integration_time_s / h)
+
+    history: list[float] = []  # commanded decel at each step, for the dead time
+    v = speed_mps
+    s = 0.0
+    a = 0.0  # actual deceleration, starts from zero
+    for k in range(n_max):
+        t = k * h
+        select = speed_mps if radar.stage_from_start_speed else v
+        _, level = staged_level(select, t, radar)
+        history.append(min(level, cap))
+        cmd = history[k - n_delay] if k >= n_delay else 0.0
+        a_next = cmd + (a - cmd) * decay  # first-order lag, exact for a held command
+        a_mean = 0.5 * (a + a_next)
+        v_next = v - a_mean * h
+        if v_next <= 0.0:
+            # Stop inside this step: constant mean deceleration over the remaining speed.
+            t_stop = v / a_mean if a_mean > 0.0 else 0.0
+            return s + v * t_stop - 0.5 * a_mean * t_stop * t_stop
+        s += 0.5 * (v + v_next) * h
+        v, a = v_next, a_next
+    return math.inf
+
+
+def braking_distance_triggered(
+    braking_distance: float, distance_to_conflict_m: float, params: TypeAParams
+) -> bool:
+    """Type A braking-distance trigger: BD + margin >= distance from ego front to conflict."""
+    if not math.isfinite(distance_to_conflict_m):
+        return False
+    return braking_distance + params.margin_m >= distance_to_conflict_m
+
+
+def type_a_inputs(
+    available: bool,
+    ego_speed_mps: float,
+    v2x_ttc_s: float | None,
+    conflict_distances_m: Iterable[float],
+    mu_map: float | None,
+    radar: RadarAebParams,
+    params: TypeAParams,
+) -> tuple[StagedInputs, float | None]:
+    """Triggers of the Type A function for this cycle, and the braking distance (if computed).
+
+    ``conflict_distances_m``: distance from the ego front to each V2X conflict point (targets
+    that meet the activation criteria and eq. 5.11).
+    """
+    brake_ttc, warn = radar_trigger(v2x_ttc_s, radar)
+    trigger = AebTrigger.TTC_V2X if brake_ttc else AebTrigger.NONE
+    distances = list(conflict_distances_m)
+    bd: float | None = None
+    if available and distances:
+        mu = mu_map if mu_map is not None and math.isfinite(mu_map) and mu_map > 0 else None
+        bd = braking_distance_m(
+            ego_speed_mps, params.mu_default if mu is None else mu, radar, params
+        )
+        if trigger == AebTrigger.NONE and any(
+            braking_distance_triggered(bd, d, params) for d in distances
+        ):
+            trigger = AebTrigger.BRAKING_DISTANCE
+    return StagedInputs(available, ego_speed_mps, trigger, warn), bd
+
+
+def step_type_a(
+    state: StagedState,
+    available: bool,
+    ego_speed_mps: float,
+    v2x_ttc_s: float | None,
+    conflict_distances_m: Iterable[float],
+    mu_map: float | None,
+    radar: RadarAebParams,
+    params: TypeAParams,
+    dt_s: float,
+) -> tuple[StagedState, StagedOutputs]:
+    """One cycle of the Type A connected function (staged braking, same machine as radar)."""
+    inputs, _ = type_a_inputs(
+        available, ego_speed_mps, v2x_ttc_s, conflict_distances_m, mu_map, radar, params
+    )
+    return step_staged(state, inputs, radar, dt_s)

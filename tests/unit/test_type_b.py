@@ -1,0 +1,242 @@
+"""Connected Type B: exponential profile solve (eq. 6.8-6.10), trigger, re-solve, μ correction."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from ecu_emulator.logic.type_b import (
+    TypeBConflict,
+    TypeBInputs,
+    TypeBParams,
+    TypeBState,
+    braking_request_mps2,
+    profile_stop_distance_m,
+    solve_exp_profile,
+    step_type_b,
+    type_b_triggered,
+)
+
+KMH = 1.0 / 3.6
+P = TypeBParams()
+G = 9.81
+
+
+@pytest.mark.parametrize(
+    ("v", "d", "b"),
+    [
+        (60 * KMH, 20.0, 2.5),
+        (60 * KMH, 40.0, 1.2),
+        (30 * KMH, 10.0, 2.0),
+        (10.0, 49.9, 1.0),
+        (16.0, 0.5, 2.0),
+    ],
+)
+def test_solution_satisfies_v_T_zero_and_s_T_d(v: float, d: float, b: float) -> None:
+    sol = solve_exp_profile(v, d, b)
+    assert sol is not None
+    a, t_stop = sol.alpha_per_s, sol.stop_time_s
+    e = math.exp(a * t_stop)
+    assert v - b / a * (e - 1.0) == pytest.approx(0.0, abs=1e-9)  # eq. 6.9, v(T) = 0
+    assert v * t_stop - b / a**2 * (e - 1.0) + b / a * t_stop == pytest.approx(d, rel=1e-9)  # 6.10
+    assert sol.final_decel_mps2 == pytest.approx(b * e)  # eq. 6.8 at T
+    assert profile_stop_distance_m(v, b, a) == pytest.approx(d, rel=1e-9)
+
+
+def test_solution_by_numerical_integration_of_the_profile() -> None:
+    v0, d, b = 60 * KMH, 25.0, 0.3 * 0.85 * G
+    sol = solve_exp_profile(v0, d, b)
+    assert sol is not None
+    h, v, s, t = 1e-4, v0, 0.0, 0.0
+    while v > 0.0:
+        acc = b * math.exp(sol.alpha_per_s * t)
+        s += v * h
+        v -= acc * h
+        t += h
+    assert s == pytest.approx(d, abs=0.01)
+    assert t == pytest.approx(sol.stop_time_s, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("v", "d", "b"),
+    [
+        (10.0, 50.0, 1.0),  # d = v²/2b exactly: constant b suffices, no α > 0
+        (10.0, 80.0, 1.0),  # beyond the constant-deceleration distance
+        (10.0, 0.0, 1.0),
+        (10.0, -3.0, 1.0),
+        (0.0, 10.0, 1.0),
+        (10.0, 10.0, 0.0),
+        (math.nan, 10.0, 1.0),
+        (10.0, math.inf, 1.0),
+        (1e6, 1e-9, 0.1),  # absurdly short: x beyond the bracket, no exception, no overflow
+    ],
+)
+def test_no_solution_returns_none(v: float, d: float, b: float) -> None:
+    assert solve_exp_profile(v, d, b) is None
+
+
+def test_trigger_threshold_a_T_vs_a_max_mu_g_minus_a_tuned() -> None:
+    v, mu = 60 * KMH, 0.85
+    b = P.k_min * mu * G
+    threshold = P.a_max * mu * G - P.a_tuned_mps2
+    # Scan the distance downwards: the trigger flips exactly once, where |a(T)| crosses threshold.
+    flips = []
+    previous = False
+    for i in range(2000, 0, -1):
+        d = i * 0.05
+        fired, prof = type_b_triggered(v, d, b, mu, P)
+        if prof is not None:
+            assert fired == (prof.final_decel_mps2 >= threshold)
+        if fired != previous:
+            flips.append(d)
+            previous = fired
+    assert len(flips) == 1
+    prof = solve_exp_profile(v, flips[0], b)
+    assert prof is not None
+    assert prof.final_decel_mps2 == pytest.approx(threshold, abs=0.05)
+
+
+def test_trigger_edge_cases() -> None:
+    assert type_b_triggered(10.0, 0.0, 2.0, 0.85, P) == (True, None)  # at the stop point
+    assert type_b_triggered(10.0, 100.0, 2.0, 0.85, P) == (False, None)  # far: no threat
+    fired, prof = type_b_triggered(1e4, 1e-6, 2.0, 0.85, P)  # too close for any profile
+    assert fired and prof is None
+
+
+def test_request_follows_the_profile_and_caps() -> None:
+    v, mu, dt = 60 * KMH, 0.85, 0.01
+    b = P.k_min * mu * G
+    d = 42.0  # about where the trigger fires at 60 km/h, μ = 0.85
+    req, prof = braking_request_mps2(v, d, b, mu, dt, P)
+    assert prof is not None and prof.final_decel_mps2 <= P.a_max * mu * G
+    assert req == pytest.approx(b * math.exp(prof.alpha_per_s * dt))
+    # Final value between a_max·μ·g and μ·g: the cap is raised, the profile is followed.
+    req, prof = braking_request_mps2(v, 19.5, 6.8, mu, dt, P)
+    assert prof is not None and P.a_max * mu * G < prof.final_decel_mps2 <= mu * G
+    assert req == pytest.approx(6.8 * math.exp(prof.alpha_per_s * dt))
+    assert req > 6.8 > P.a_max * mu * G  # not clipped at a_max·μ·g
+    # Profile would need more than μ·g: maximum at once.
+    req, prof = braking_request_mps2(v, 10.0, 2.5, mu, dt, P)
+    assert prof is not None and prof.final_decel_mps2 > mu * G
+    assert req == P.decel_ceiling_mps2
+    # Current level already stops before the point: hold it.
+    req, prof = braking_request_mps2(10.0, 60.0, 3.0, mu, dt, P)
+    assert prof is None and req == pytest.approx(3.0)
+    # Past the stop point: ceiling.
+    req, _ = braking_request_mps2(10.0, -1.0, 2.0, mu, dt, P)
+    assert req == P.decel_ceiling_mps2
+
+
+def _inputs(
+    v: float,
+    x_front: float,
+    mu: float | None,
+    conflict_x: float | None,
+    decel: float | None = 0.0,
+    available: bool = True,
+) -> TypeBInputs:
+    conflicts: tuple[TypeBConflict, ...] = ()
+    if conflict_x is not None:
+        conflicts = (TypeBConflict(7, conflict_x, 0.0, conflict_x - x_front, 2.0),)
+    return TypeBInputs(available, v, x_front, 0.0, 0.0, decel, mu, conflicts)
+
+
+def _simulate(
+    mu_true: float,
+    mu_before: float,
+    mu_after: float | None,
+    v0: float = 60 * KMH,
+    lag_s: float = 0.08,
+    t_end: float = 15.0,
+) -> dict[str, float]:
+    """Ego on the x axis towards a conflict point at x = 0, tyre limited at μ_true·g, brake lag."""
+    dt, x, v, a = 0.01, -150.0, v0, 0.0
+    state = TypeBState()
+    start_x: float | None = None
+    peak = 0.0
+    braked = False
+    for _ in range(round(t_end / dt)):
+        mu = mu_after if (braked and mu_after is not None) else mu_before
+        state, out = step_type_b(state, _inputs(v, x, mu, 0.0 if x < 0 else None, a), P, dt)
+        if out.mode == AebState.HOLD:
+            break
+        if out.mode == AebState.BRAKING:
+            assert out.stage == AebStage.TYPE_B_PROFILE and out.trigger == AebTrigger.TYPE_B
+            if start_x is None:
+                start_x = x
+            braked = True
+        peak = max(peak, out.decel_request_mps2)
+        a += (min(out.decel_request_mps2, mu_true * G) - a) * (1 - math.exp(-dt / lag_s))
+        v = max(v - a * dt, 0.0)
+        x += v * dt
+    assert start_x is not None
+    return {"start_x": start_x, "stop_x": x, "peak": peak, "v_end": v}
+
+
+@pytest.mark.parametrize("mu", [0.85, 0.4])
+def test_closed_loop_stops_before_the_point_with_known_mu(mu: float) -> None:
+    r = _simulate(mu, mu, None)
+    assert r["v_end"] < P.standstill_speed_mps  # ended in HOLD
+    assert -P.stop_margin_m - 1.0 <= r["stop_x"] <= 0.0  # stopped near the margin, before 0
+    # The re-solve compensates the brake lag; the profile may end slightly above a_max·μ·g.
+    assert r["peak"] <= 1.05 * P.a_max * mu * G
+
+
+def test_wrong_map_mu_is_corrected_by_the_estimate() -> None:
+    """Paper case: map μ = 0.6, real μ = 0.4; the Cyber Tyre estimate (0.4) arrives once braking
+    has started. With it the re-solved profile is seen to exceed μ·g and the request jumps to the
+    ceiling ("maximum possible deceleration as fast as possible"): the ego stops with more room."""
+    with_estimate = _simulate(0.4, 0.6, 0.4)
+    without = _simulate(0.4, 0.6, None)
+    known = _simulate(0.4, 0.4, None)
+    for r in (with_estimate, without):
+        assert r["v_end"] < P.standstill_speed_mps and r["stop_x"] <= 0.0
+    assert with_estimate["peak"] == P.decel_ceiling_mps2
+    assert without["peak"] < P.decel_ceiling_mps2
+    assert with_estimate["stop_x"] < without["stop_x"] - 1.0  # more room left
+    assert with_estimate["start_x"] > known["start_x"]  # the optimistic map starts braking later
+
+
+def test_hold_at_standstill_and_release_on_stale_inputs() -> None:
+    state, out = step_type_b(TypeBState(), _inputs(16.0, -20.0, 0.85, 0.0), P, 0.01)
+    assert out.mode == AebState.BRAKING
+    _, out2 = step_type_b(state, _inputs(0.1, -5.0, 0.85, None), P, 0.01)
+    assert out2.mode == AebState.HOLD and out2.decel_request_mps2 == 0.0 and out2.throttle_cut
+    state3, out3 = step_type_b(state, _inputs(16.0, -19.8, 0.85, 0.0, available=False), P, 0.01)
+    assert out3.mode == AebState.FAULT and out3.decel_request_mps2 == 0.0
+    assert state3 == TypeBState()
+
+
+def test_braking_continues_on_the_latched_point_when_conflict_is_lost() -> None:
+    state, out = step_type_b(TypeBState(), _inputs(16.0, -20.0, 0.85, 0.0), P, 0.01)
+    assert out.mode == AebState.BRAKING
+    state, out = step_type_b(state, _inputs(15.9, -19.84, 0.85, None), P, 0.01)
+    assert out.mode == AebState.BRAKING and out.distance_m == pytest.approx(19.84 - P.stop_margin_m)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"k_min": 0.0}, "k_min"),
+        ({"a_max": 1.5}, "a_max"),
+        ({"k_min": 0.9}, "k_min"),
+        ({"decel_ceiling_mps2": 20.0}, "decel_ceiling_mps2"),
+        ({"a_tuned_mps2": -1.0}, "a_tuned"),
+    ],
+)
+def test_params_validation(kwargs: dict[str, float], field: str) -> None:
+    with pytest.raises(ValueError, match=field):
+        TypeBParams(**kwargs)
+
+
+def test_maximum_braking_is_latched_until_standstill() -> None:
+    # Point far too close for any profile at 16 m/s: ceiling at once, then latched even when
+    # the following re-solves (far point, low speed) would ask for less.
+    state, out = step_type_b(TypeBState(), _inputs(16.0, -3.5, 0.85, 0.0), P, 0.01)
+    assert out.decel_request_mps2 == P.decel_ceiling_mps2 and state.max_braking
+    state, out = step_type_b(state, _inputs(5.0, -200.0, 0.85, None), P, 0.01)
+    assert out.mode == AebState.BRAKING and out.decel_request_mps2 == P.decel_ceiling_mps2
+    state, out = step_type_b(state, _inputs(0.0, -200.0, 0.85, None), P, 0.01)
+    assert out.mode == AebState.HOLD and out.decel_request_mps2 == 0.0
