@@ -200,13 +200,15 @@ class FrictionEstimatorParams:
     min_speed_for_slip_mps: float = 1.0  # v_min in λ = (v - ωr)/max(v, v_min)
     max_gap_s: float = 0.5  # a larger time step re-initialises speed (lost frames)
     # --- force estimator (pressure fallback) --------------------------------------------------
-    brake_torque_per_bar_front_nm: float = 25.0  # per wheel; 2·25 Nm/bar·100 bar ≈ 1.1 g
-    brake_torque_per_bar_rear_nm: float = 12.0  # per wheel; ~1/3 of braking on the rear axle
+    # Vehicle calibration of the ECU: the data of the car it is fitted to (the plant's default
+    # compact car, plant/vehicle.py and plant/brakes.py), as an ECU supplier would be given them.
+    brake_torque_per_bar_front_nm: float = 21.0  # per wheel: 60 Nm/bar total, 70 % front
+    brake_torque_per_bar_rear_nm: float = 9.0  # per wheel
     wheel_radius_m: float = 0.31  # 205/55 R16 dynamic rolling radius
-    wheel_inertia_kgm2: float = 1.0  # wheel + tyre + disc, typical 0.8–1.2
-    vehicle_mass_kg: float = 1500.0
+    wheel_inertia_kgm2: float = 1.05  # mean of the front (1.2) and rear (0.9) wheel inertia
+    vehicle_mass_kg: float = 1400.0
     cg_height_m: float = 0.55
-    wheelbase_m: float = 2.7
+    wheelbase_m: float = 2.64
     front_static_load_fraction: float = 0.6  # front-engined car
     wheel_accel_filter_tau_s: float = 0.0  # optional low-pass on dω/dt; 0 = raw backward
     # difference (noise ≈ 30 N at 0.02 m/s, 100 Hz; any lag distorts ABS cycles far more)
