@@ -292,19 +292,25 @@ class PlantNode:
         self._publish()
 
     def _check_end(self) -> None:
+        """End on collision; on the ego at rest where nothing can hit it; once either vehicle
+        has cleared the other's path while the AEB is not braking (a braking ego is followed
+        to standstill, so that where it stopped is known); or on the time limit."""
         ego, target = self.ego_pose, self.target_pose
         # cheap pre-check: centres further apart than the diagonals cannot touch
         diag = math.hypot(ego.length_m, ego.width_m)
-        if math.hypot(ego.x_m - target.x_m, ego.y_m - target.y_m) <= diag and collided(ego, target):
+        near = math.hypot(ego.x_m - target.x_m, ego.y_m - target.y_m) <= diag
+        stopped = self.vehicle.speed_mps <= STOP_SPEED_MPS
+        aeb_engaged = self.cmd_active or (self._cmd_was_fresh and self.cmd_pedal > 0.0)
+        if near and collided(ego, target):
             self.end_reason = "collision"
-        elif self.vehicle.speed_mps <= STOP_SPEED_MPS and (
+        elif stopped and (
             ego_front_distances(ego, self.scenario).to_target_path_edge_m > 0.0
             or target_cleared(ego, target)
         ):
             self.end_reason = "ego-stopped"
-        elif target_cleared(ego, target):
+        elif not aeb_engaged and target_cleared(ego, target):
             self.end_reason = "target-cleared"
-        elif ego_cleared(ego, target):
+        elif not aeb_engaged and ego_cleared(ego, target):
             self.end_reason = "ego-cleared"
         elif self.now_s >= self.config.max_duration_s:
             self.end_reason = "timeout"
