@@ -93,9 +93,9 @@ def test_scripted_brake_command_decelerates_the_ego(braking_run) -> None:
     _, frames, _ = braking_run
     speed = [(f.timestamp, f.signals["VehicleSpeed"]) for f in frames["ESC_VehicleSpeed"]]
     before = [v for t, v in speed if t < BRAKE_ON_S]
-    after = [v for t, v in speed if t > BRAKE_ON_S + 1.9]
+    after = [v for t, v in speed if t > BRAKE_ON_S + 1.7]
     assert min(before) == pytest.approx(50 / 3.6, abs=0.3)
-    assert after and max(after) < 0.3  # 13.9 m/s at ~8 m/s^2 after ~0.15 s of lag: 1.9 s
+    assert after and max(after) < 0.3  # 13.9 m/s at ~8 m/s^2 stops ~1.8 s after the command
     pressure = [f.signals["MasterCylPressure"] for f in frames["ESC_BrakePressure"]]
     assert max(pressure) > 50.0
     ax = [f.signals["LongAccel"] for f in frames["ACU_IMU"] if 1.3 < f.timestamp < 2.0]
