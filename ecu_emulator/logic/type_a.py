@@ -110,6 +110,31 @@ def braking_distance_m(
     return math.inf
 
 
+def braking_distance_upper_bound_m(
+    speed_mps: float, mu: float, radar: RadarAebParams, params: TypeAParams
+) -> float:
+    """A cheap bound with ``braking_distance_m(...) <= bound``, to skip the integration.
+
+    After the dead time the command is at least ``a_min`` (the smallest μ-capped level); a
+    first-order lag driven by such a command decelerates at least as much as a step of
+    ``a_min`` delayed by ``τ``, hence BD <= v (T_d + τ) + v² / (2 a_min). 1 % and 0.5 m cover the
+    discretisation of the integration.
+    """
+    if not math.isfinite(speed_mps) or not math.isfinite(mu) or mu <= 0.0:
+        return math.inf
+    if speed_mps <= 0.0:
+        return 0.0
+    a_min = min(
+        radar.level_a_mps2, radar.level_b_mps2, radar.level_c_mps2, mu * params.gravity_mps2
+    )
+    if a_min <= 0.0:
+        return math.inf
+    delay = params.actuator_dead_time_s + params.actuator_time_constant_s
+    if delay + speed_mps / a_min >= params.max_integration_time_s:
+        return math.inf  # the integration may give up (inf): never skip it then
+    return 1.01 * (speed_mps * delay + speed_mps * speed_mps / (2.0 * a_min)) + 0.5
+
+
 def braking_distance_triggered(
     braking_distance: float, distance_to_conflict_m: float, params: TypeAParams
 ) -> bool:
@@ -139,9 +164,12 @@ def type_a_inputs(
     bd: float | None = None
     if available and distances:
         mu = mu_map if mu_map is not None and math.isfinite(mu_map) and mu_map > 0 else None
-        bd = braking_distance_m(
-            ego_speed_mps, params.mu_default if mu is None else mu, radar, params
-        )
+        mu_used = params.mu_default if mu is None else mu
+        bound = braking_distance_upper_bound_m(ego_speed_mps, mu_used, radar, params)
+        if all(not braking_distance_triggered(bound, d, params) for d in distances):
+            # even the upper bound cannot reach a conflict point: skip the integration
+            return StagedInputs(available, ego_speed_mps, trigger, warn), None
+        bd = braking_distance_m(ego_speed_mps, mu_used, radar, params)
         if trigger == AebTrigger.NONE and any(
             braking_distance_triggered(bd, d, params) for d in distances
         ):

@@ -306,3 +306,26 @@ def test_requests_within_ranges_on_a_closed_loop_crossing(
         v = max(v - a * DT, 0.0)
         x += v * DT
         y += vt * DT
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    speed_mps=st.floats(0.0, 60.0),
+    mu=st.floats(0.05, 1.5),
+    dead_time_s=st.floats(0.0, 0.2),
+    tau_s=st.floats(0.0, 0.3),
+)
+def test_braking_distance_upper_bound_holds(
+    speed_mps: float, mu: float, dead_time_s: float, tau_s: float
+) -> None:
+    from ecu_emulator.logic.radar_aeb import RadarAebParams
+    from ecu_emulator.logic.type_a import (
+        TypeAParams,
+        braking_distance_m,
+        braking_distance_upper_bound_m,
+    )
+
+    radar = RadarAebParams()
+    params = TypeAParams(actuator_dead_time_s=dead_time_s, actuator_time_constant_s=tau_s)
+    bd = braking_distance_m(speed_mps, mu, radar, params)
+    assert bd <= braking_distance_upper_bound_m(speed_mps, mu, radar, params)

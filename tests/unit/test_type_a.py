@@ -110,8 +110,21 @@ def test_type_a_triggers() -> None:
 
 def test_unknown_map_mu_uses_default() -> None:
     v = 60 * KMH
-    _, bd_none = type_a_inputs(True, v, None, [100.0], None, R, P)
+    _, bd_none = type_a_inputs(True, v, None, [31.0], None, R, P)
     assert bd_none == pytest.approx(braking_distance_m(v, P.mu_default, R, P))
+
+
+@pytest.mark.parametrize("distance_m", [36.0, 50.0, 100.0, 300.0])
+def test_far_conflicts_skip_the_integration_without_changing_the_decision(
+    distance_m: float,
+) -> None:
+    v = 60 * KMH
+    inputs, bd = type_a_inputs(True, v, None, [distance_m], 0.85, R, P)
+    full = braking_distance_m(v, 0.85, R, P)
+    assert inputs.trigger == (
+        AebTrigger.BRAKING_DISTANCE if full + P.margin_m >= distance_m else AebTrigger.NONE
+    )
+    assert bd is None or bd == pytest.approx(full)
 
 
 @pytest.mark.parametrize(
