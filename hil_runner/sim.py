@@ -90,13 +90,19 @@ def run(
 def run_inprocess(scenario: Scenario, *, trace: str | Path | None = None) -> RunResult:
     channel = f"aeb-hil-{uuid.uuid4().hex}"
     with ExitStack() as stack:
-        plant_bus = stack.enter_context(can.Bus(interface="virtual", channel=channel, preserve_timestamps=True))
-        ecu_bus = stack.enter_context(can.Bus(interface="virtual", channel=channel, preserve_timestamps=True))
+        plant_bus = stack.enter_context(
+            can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        )
+        ecu_bus = stack.enter_context(
+            can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        )
         recorder = None
         if trace is not None:
             from hil_runner.trace import TraceRecorder
 
-            rec_bus = stack.enter_context(can.Bus(interface="virtual", channel=channel, preserve_timestamps=True))
+            rec_bus = stack.enter_context(
+                can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+            )
             recorder = stack.enter_context(TraceRecorder(rec_bus, trace))
         plant = PlantNode(plant_bus, Codec(), PlantConfig.from_scenario(scenario))
         ecu = EcuNode(ecu_bus, Codec(), make_params(scenario.system))

@@ -60,7 +60,11 @@ def _run_one(scenario_dict: dict[str, Any]) -> dict[str, Any]:
     try:
         return run(scenario).record
     except Exception as exc:  # one failed cell must not lose the others
-        return {**scenario.to_dict(), "error": f"{type(exc).__name__}: {exc}"}
+        return {
+            **scenario.to_dict(),
+            "mu_map": scenario.effective_mu_map,
+            "error": f"{type(exc).__name__}: {exc}",
+        }
 
 
 def _map_local(items: list[dict[str, Any]], jobs: int) -> Iterator[dict[str, Any]]:

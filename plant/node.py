@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from dataclasses import field as dataclass_field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
@@ -40,6 +40,9 @@ from plant.world import (
     initial_poses,
     target_cleared,
 )
+
+if TYPE_CHECKING:
+    from hil_runner.scenario import Scenario
 
 RADAR_PREFIX = {
     RadarSensor.FRONT: "RadarF",
@@ -84,26 +87,19 @@ class PlantConfig:
                 raise ValueError(f"{name}: {value!r} outside (0, 200 km/h]")
 
     @classmethod
-    def from_scenario(cls, scenario: Any) -> PlantConfig:
-        """From a :class:`hil_runner.scenario.Scenario` (or its dict)."""
-        get = (
-            scenario.get
-            if isinstance(scenario, dict)
-            else lambda k, d=None: getattr(scenario, k, d)
-        )
-        mu = float(get("mu", 0.85))
-        mu_map = get("mu_map", None)
+    def from_scenario(cls, scenario: Scenario) -> PlantConfig:
+        """From the runner's :class:`hil_runner.scenario.Scenario` (km/h, ms)."""
         return cls(
-            ego_speed_mps=float(get("ego_kph")) / 3.6,
-            target_speed_mps=float(get("target_kph")) / 3.6,
-            field=str(get("field", "open")),
-            mu=mu,
-            mu_map=mu if mu_map is None else float(mu_map),
-            latency_s=float(get("latency_ms", 10.0)) / 1000.0,
-            loss=float(get("loss", 0.0)),
-            seed=int(get("seed", 0)),
-            gnss_mode=str(get("gnss_mode", "rtk")),
-            max_duration_s=float(get("max_duration_s", 30.0)),
+            ego_speed_mps=scenario.ego_kph / 3.6,
+            target_speed_mps=scenario.target_kph / 3.6,
+            field=scenario.field,
+            mu=scenario.mu,
+            mu_map=scenario.effective_mu_map,
+            latency_s=scenario.latency_ms / 1000.0,
+            loss=scenario.loss,
+            seed=scenario.seed,
+            gnss_mode=scenario.gnss_mode,
+            max_duration_s=scenario.max_duration_s,
         )
 
 
@@ -362,8 +358,9 @@ class PlantNode:
         }
 
     def save_truth(self, path: Path) -> None:
-        arrays = {k: np.asarray(v, dtype=float) for k, v in self._truth.items()}
-        np.savez_compressed(path, meta=np.asarray(json.dumps(self.meta())), **arrays)
+        arrays: dict[str, Any] = {k: np.asarray(v, dtype=float) for k, v in self._truth.items()}
+        arrays["meta"] = np.asarray(json.dumps(self.meta()))
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
 
     # --- transmit --------------------------------------------------------------------------
     def _send(self, name: str, signals: dict[str, Any]) -> None:
