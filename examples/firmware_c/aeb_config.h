@@ -1,0 +1,90 @@
+/*
+ * aeb_config.h - calibration of the example AEB firmware (the one header to edit).
+ *
+ * Every value is a compile-time constant, edited here. The activation thresholds are also
+ * #ifndef-guarded so that a calibration run can override them from the make command line, e.g.
+ *   make -C examples/firmware_c EXTRA_CPPFLAGS='-DAEB_VY_MIN_MPS=0.556'
+ * Sources are given per value. "paper" = /work/shared/reference/intersection-aeb-paper.tex,
+ * section "Description of the Setup" (commercial system) and eq. 5.7-5.11; "emulator" = the
+ * Python ECU emulator (ecu_emulator/logic), whose documented choices this firmware mirrors.
+ *
+ * Wire-level facts (CAN IDs, periods, scalings, VAL_ tables, E2E protection, signal ranges)
+ * do NOT live here: they come from dbc/vehicle.dbc through the generated headers.
+ */
+#ifndef AEB_CONFIG_H
+#define AEB_CONFIG_H
+
+#define AEB_KMH_TO_MPS (1.0 / 3.6)
+
+/* --- activation criteria (paper, "Current System Architecture") -------------------------- */
+/* Target path orthogonal: 45 deg < |atan2(vy, vx)| < 135 deg on the target's ABSOLUTE
+ * velocity in the ego frame (relative velocity + ego speed). Strict at both bounds. */
+#ifndef AEB_PATH_ANGLE_MIN_DEG
+#define AEB_PATH_ANGLE_MIN_DEG 45.0
+#endif
+#ifndef AEB_PATH_ANGLE_MAX_DEG
+#define AEB_PATH_ANGLE_MAX_DEG 135.0
+#endif
+/* |vy| > 2 m/s, strict (paper, read literally). The lead may recalibrate this (a "2 km/h"
+ * reading, 0.556 m/s, is discussed in ecu_emulator/logic/activation.py). */
+#ifndef AEB_VY_MIN_MPS
+#define AEB_VY_MIN_MPS 2.0
+#endif
+/* 5 km/h <= v_ego <= 60 km/h, inclusive (paper). */
+#ifndef AEB_EGO_SPEED_MIN_MPS
+#define AEB_EGO_SPEED_MIN_MPS (5.0 * AEB_KMH_TO_MPS)
+#endif
+#ifndef AEB_EGO_SPEED_MAX_MPS
+#define AEB_EGO_SPEED_MAX_MPS (60.0 * AEB_KMH_TO_MPS)
+#endif
+
+/* --- crossing-point TTC (paper eq. 5.7-5.11) --------------------------------------------- */
+/* delta(v_ego) of eq. 5.11: piecewise-linear over ego speed, clamped at the table ends.
+ * The paper tuned delta over speed but does not publish it; start value 1.0 s everywhere
+ * (lead's brief). The Python emulator's geometric estimate would be {1.0, 1.0, 0.75, 0.55}. */
+#define AEB_DELTA_TABLE_LEN 4
+#define AEB_DELTA_SPEED_POINTS_MPS                                                      \
+    {0.0, 20.0 * AEB_KMH_TO_MPS, 40.0 * AEB_KMH_TO_MPS, 60.0 * AEB_KMH_TO_MPS}
+#define AEB_DELTA_VALUES_S {1.0, 1.0, 1.0, 1.0}
+/* A vehicle slower than this never reaches the crossing point (emulator TtcParams). */
+#define AEB_TTC_MIN_SPEED_MPS 0.1
+/* |sin| of the angle between the paths below which they count as parallel (emulator). */
+#define AEB_PARALLEL_SIN_TOL 1e-6
+
+/* --- triggers ----------------------------------------------------------------------------- */
+#define AEB_TTC_BRAKE_S 1.5   /* paper: deceleration request once TTC < 1.5 s */
+#define AEB_TTC_WARNING_S 2.5 /* assumption (emulator): warning ahead of braking */
+
+/* --- velocity-staged braking (paper, figure "Scheme of Commercial AEB Logic") ------------ */
+/* v_b, v_a read from the scheme's proportions; levels from its bar heights scaled so that
+ * Level B = 8.3 m/s^2 (emulator RadarAebParams). */
+#define AEB_SPEED_B_MPS (20.0 * AEB_KMH_TO_MPS) /* v <= v_b: Level C */
+#define AEB_SPEED_A_MPS (40.0 * AEB_KMH_TO_MPS) /* v_b < v <= v_a: Level A 300 ms, then B */
+#define AEB_LEVEL_A_MPS2 5.0
+#define AEB_LEVEL_B_MPS2 8.3
+#define AEB_LEVEL_C_MPS2 10.0
+#define AEB_STAGE_A_TIME_S 0.3        /* paper: Level A for 300 ms in stage B */
+#define AEB_STANDSTILL_SPEED_MPS 0.2  /* assumption (emulator): "complete stop" */
+#define AEB_HOLD_TIME_S 2.0           /* assumption (emulator): standstill hold duration */
+#define AEB_HOLD_PEDAL_CMD 0.3        /* assumption (emulator): pedal held at standstill */
+#define AEB_TIME_EPS_S 1e-9           /* float tolerance on accumulated tick times */
+
+/* --- brake pedal command (feed-forward only) ---------------------------------------------- */
+/* pedal = decel / AEB_DECEL_PER_UNIT_PEDAL_MPS2, clipped to [0, 1] (lead's brief). No
+ * feedback on the measured deceleration: the example has no PI controller (the emulator runs
+ * eq. 5.30 with feed-forward at 12 m/s^2 per unit pedal). */
+#define AEB_DECEL_PER_UNIT_PEDAL_MPS2 10.0
+
+/* --- bus shell ----------------------------------------------------------------------------- */
+#define AEB_TIMEOUT_CYCLES 3          /* an input is stale after 3 of its DBC periods */
+#define AEB_MAX_COUNTER_DELTA 3       /* dbc/codec.py: delta 2..3 = OK_SOME_LOST, more = bad */
+#define AEB_E2E_FAULT_HOLD_S 0.5      /* FaultFlags.E2E stays set this long (emulator node) */
+
+/* FaultFlags bits: DBC comment of AEB_Status.FaultFlags ("Bit 0 speed, 1 IMU, 2 radar,
+ * 3 GNSS, 4 V2X, 5 tyre, 6 E2E"); a comment, not a VAL_ table, hence spelled out here. */
+#define AEB_FAULT_SPEED 0x01u
+#define AEB_FAULT_IMU 0x02u
+#define AEB_FAULT_RADAR 0x04u
+#define AEB_FAULT_E2E 0x40u
+
+#endif /* AEB_CONFIG_H */
