@@ -123,7 +123,8 @@ class EcuNode:
 
     def _fresh(self, name: str, now_s: float) -> Mapping[str, Any] | None:
         entry = self.latest.get(name)
-        if entry is None or now_s - entry.rx_time_s > self._timeouts[name]:
+        # 1 us of slack: times are float seconds, and "3 periods old" must not flip on rounding
+        if entry is None or now_s - entry.rx_time_s > self._timeouts[name] + 1e-6:
             return None
         return entry.signals
 

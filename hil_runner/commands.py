@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from hil_runner.transport import add_bus_arguments
 
     p = sub.add_parser("run", help="one closed-loop run", description="One closed-loop run.")
-    p.add_argument("--system", choices=SYSTEMS, default="radar")
+    p.add_argument("--system", choices=SYSTEMS, default="type-a")
     p.add_argument("--field", choices=FIELDS, default="obstructed")
     p.add_argument("--mu", type=float, default=0.85, help="true road friction")
     p.add_argument("--mu-map", type=float, default=None, help="active-map friction (default --mu)")
@@ -40,6 +40,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--mode", choices=MODES, default="lockstep")
     p.add_argument("--dut", choices=("builtin", "external"), default="builtin")
     p.add_argument("--dut-cmd", default=None, help="command that starts the external ECU")
+    p.add_argument(
+        "--start-timeout",
+        type=float,
+        default=30.0,
+        help="seconds to wait for the ECU/DUT to answer on the bus",
+    )
     p.add_argument("--trace", type=Path, default=None, help="record the bus (.log/.asc/.blf)")
     p.add_argument("--json", type=Path, default=None, help="write the result JSON here")
     p.add_argument("--plot", type=Path, default=None, help="write a PNG of the run here")
@@ -121,6 +127,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         trace=args.trace,
         dut_cmd=args.dut_cmd,
         dut_external=external,
+        start_timeout_s=args.start_timeout,
     )
     wall_s = time.monotonic() - started
     record = dict(result.record)

@@ -17,7 +17,7 @@ import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +34,6 @@ from hil_runner.verdict import judge
 from plant.node import PlantConfig, PlantNode
 
 PROCESS_POLL_S = 0.05
-NODE_START_TIMEOUT_S = 60.0  # Python start-up is slow on emulated CPUs (the vcan0 VM)
 
 
 @dataclass
@@ -62,7 +61,7 @@ def result_record(scenario: Scenario, truth: Mapping[str, Any]) -> dict[str, Any
         **verdict,
         "end_reason": str(truth.get("end_reason", "")),
     }
-    for key in ("first_trigger", "first_stage", "brake_command_timeouts", "ecu_rejected"):
+    for key in ("first_trigger", "first_stage", "brake_command_timeouts"):
         if key in truth:
             record[key] = truth[key]
     return record
@@ -75,14 +74,23 @@ def run(
     trace: str | Path | None = None,
     dut_cmd: str | None = None,
     dut_external: bool = False,
+    start_timeout_s: float = 30.0,
 ) -> RunResult:
-    """Run ``scenario`` in its mode and return the verdict (the Python API the CLI uses)."""
+    """Run ``scenario`` in its mode and return the verdict (the Python API the CLI uses).
+
+    ``start_timeout_s``: how long the plant waits for the ECU (or DUT) to answer on the bus.
+    """
     if scenario.mode == "inprocess":
         if dut_external:
             raise HilError("--dut external needs --mode lockstep or realtime (separate processes)")
         return run_inprocess(scenario, trace=trace)
     return run_processes(
-        scenario, bus_config=bus_config, trace=trace, dut_cmd=dut_cmd, dut_external=dut_external
+        scenario,
+        bus_config=bus_config,
+        trace=trace,
+        dut_cmd=dut_cmd,
+        dut_external=dut_external,
+        start_timeout_s=start_timeout_s,
     )
 
 
@@ -142,14 +150,22 @@ def _node_command(module: str) -> list[str]:
 class _Processes:
     """Child processes of a run, each in its own session so that nothing is left behind."""
 
-    def __init__(self) -> None:
+    def __init__(self, env: Mapping[str, str]) -> None:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.env = {**os.environ, **env}
+        # our console scripts (aeb-ecu, aeb-plant) live beside this interpreter, venv or not
+        scripts = str(Path(sys.executable).parent)
+        self.env["PATH"] = os.pathsep.join([scripts, self.env.get("PATH", "")])
 
     def start(self, name: str, argv: Sequence[str], log: Path) -> subprocess.Popen[bytes]:
         out = log.open("wb")
         try:
             proc = subprocess.Popen(
-                list(argv), stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+                list(argv),
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                env=self.env,
             )
         except OSError as exc:
             raise HilError(f"cannot start {name} ({shlex.join(argv)}): {exc}") from None
@@ -200,14 +216,20 @@ def run_processes(
     trace: str | Path | None = None,
     dut_cmd: str | None = None,
     dut_external: bool = False,
-    on_progress: Callable[[str], None] | None = None,
+    start_timeout_s: float = 30.0,
 ) -> RunResult:
-    from hil_runner.transport import default_bus_session, open_bus
+    from hil_runner.transport import default_bus_session, open_bus, session_env
 
+    if dut_external and not dut_cmd and _private_bus(bus_config):
+        raise HilError(
+            "an ECU already on the bus needs a bus it can share: give -i socketcan -c vcan0, "
+            "or start `hil bus` and pass -c ws://127.0.0.1:54701/ (or use --dut-cmd)"
+        )
     with ExitStack() as stack:
         config = stack.enter_context(default_bus_session(bus_config))
         workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="aeb-hil-run-")))
-        procs = _Processes()
+        # children (our nodes and a DUT command) find the bus through python-can's variables
+        procs = _Processes(session_env(config))
         stack.callback(procs.stop_all)
         recorder = None
         if trace is not None:
@@ -244,11 +266,13 @@ def run_processes(
                 json.dumps(scenario.to_dict()),
                 "--truth",
                 str(truth_path),
+                "--start-timeout",
+                str(start_timeout_s),
                 *bus_args,
             ],
             workdir / "plant.log",
         )
-        deadline = time.monotonic() + NODE_START_TIMEOUT_S + 20 * scenario.max_duration_s
+        deadline = time.monotonic() + start_timeout_s + 20 * scenario.max_duration_s
         while plant.poll() is None:
             dead = procs.dead()
             if dead is not None and dead[0] != "plant":
@@ -271,6 +295,14 @@ def run_processes(
             recorder.drain()
             count = recorder.count
     return RunResult(result_record(scenario, truth), truth, count)
+
+
+def _private_bus(config: Mapping[str, Any] | None) -> bool:
+    """Whether the run would get a private broker (nobody else can be on it)."""
+    from hil_runner.transport import vcan_available
+
+    origin = getattr(config, "origin", "arguments") if config is not None else "default"
+    return origin == "default" and not vcan_available()
 
 
 def load_truth(path: Path) -> dict[str, Any]:

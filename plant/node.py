@@ -724,7 +724,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--scenario", default="{}", help="scenario as JSON (hil_runner.Scenario)")
     parser.add_argument("--truth", type=Path, default=None, help="write ground truth (.npz)")
-    parser.add_argument("--tick-timeout", type=float, default=5.0)
+    parser.add_argument("--tick-timeout", type=float, default=5.0, help="s per HIL_Tick answer")
+    parser.add_argument(
+        "--start-timeout", type=float, default=30.0, help="s to wait for the ECU to answer"
+    )
     parser.add_argument("--debug", action="store_true")
     add_bus_arguments(parser)
     return parser
@@ -747,9 +750,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         with open_bus(bus_config_from_args(args)) as bus:
             plant.bus = bus
             if args.mode == "lockstep":
-                run_lockstep(plant, bus, tick_timeout_s=args.tick_timeout, stop=stop)
+                run_lockstep(
+                    plant,
+                    bus,
+                    tick_timeout_s=args.tick_timeout,
+                    start_timeout_s=args.start_timeout,
+                    stop=stop,
+                )
             else:
-                stats = run_realtime(plant, bus, stop=stop)
+                stats = run_realtime(plant, bus, wait_for_ecu_s=args.start_timeout, stop=stop)
                 periods = np.asarray(stats.periods_s[1:]) * 1000.0
                 if periods.size:
                     print(
