@@ -15,6 +15,7 @@ anything else ``WRONG_SEQUENCE`` (not fresh; the next frame in sequence is fresh
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 from collections.abc import Iterable, Mapping
@@ -212,8 +213,26 @@ class _Layout:
 
 
 def load_database(path: str | Path, strict: bool = True) -> cantools.database.Database:
-    """Load one DBC, turning every parse problem into a one-line :class:`DbcError`."""
+    """Load one DBC, turning every parse problem into a one-line :class:`DbcError`.
+
+    Parsed databases are cached per file (path, size and modification time): nodes only read
+    them, and parsing both DBCs costs more than a whole simulated second of a run.
+    """
     path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise DbcError(f"{path}: no such DBC file") from None
+    except OSError as exc:
+        raise DbcError(f"{path}: cannot read DBC: {exc.strerror}") from None
+    return _load_database_cached(str(path.resolve()), st.st_mtime_ns, st.st_size, strict)
+
+
+@functools.lru_cache(maxsize=32)
+def _load_database_cached(
+    resolved: str, mtime_ns: int, size: int, strict: bool
+) -> cantools.database.Database:
+    path = Path(resolved)
     try:
         db = cantools.database.load_file(str(path), database_format="dbc", strict=strict)
     except FileNotFoundError:

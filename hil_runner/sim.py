@@ -16,19 +16,18 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from collections.abc import Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import can
 import numpy as np
 
 from dbc.codec import Codec
 from ecu_emulator.node import EcuNode, make_params
 from hil_runner.errors import HilError
+from hil_runner.inproc import InProcessBus, InProcessChannel
 from hil_runner.scenario import Scenario
 from hil_runner.verdict import judge
 from plant.node import PlantConfig, PlantNode
@@ -96,21 +95,15 @@ def run(
 
 # --- inprocess ---------------------------------------------------------------------------------
 def run_inprocess(scenario: Scenario, *, trace: str | Path | None = None) -> RunResult:
-    channel = f"aeb-hil-{uuid.uuid4().hex}"
+    channel = InProcessChannel()
     with ExitStack() as stack:
-        plant_bus = stack.enter_context(
-            can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-        )
-        ecu_bus = stack.enter_context(
-            can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-        )
+        plant_bus = stack.enter_context(InProcessBus(channel))
+        ecu_bus = stack.enter_context(InProcessBus(channel))
         recorder = None
         if trace is not None:
             from hil_runner.trace import TraceRecorder
 
-            rec_bus = stack.enter_context(
-                can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-            )
+            rec_bus = stack.enter_context(InProcessBus(channel))
             recorder = stack.enter_context(TraceRecorder(rec_bus, trace))
         plant = PlantNode(plant_bus, Codec(), PlantConfig.from_scenario(scenario))
         ecu = EcuNode(ecu_bus, Codec(), make_params(scenario.system))

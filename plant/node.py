@@ -31,12 +31,12 @@ from ecu_emulator.logic.enums import RadarSensor
 from hil_runner.clock import PLANT_STEP_S, MonotonicClock
 from plant import driver as drv
 from plant import sensors, vehicle
+from plant.geometry import Pose
 from plant.world import (
     Field,
     ScenarioParams,
     collided,
     ego_cleared,
-    ego_front_distances,
     initial_poses,
     target_cleared,
 )
@@ -127,15 +127,24 @@ class PlantNode:
             **world_kwargs,
         )
         self.world = self.scenario.intersection
-        ego_pose, self.target_pose = initial_poses(self.scenario)
-        self.ego_start = ego_pose
-        self.ego_pose = ego_pose
+        self.ego_start, self.target_start = initial_poses(self.scenario)
+        if self.ego_start.heading_rad != 0.0 or self.ego_start.y_m != 0.0:
+            raise ValueError("the ego road must run along +x through the origin")
+        # positions as floats; Pose objects are built only when a sensor or check needs them
+        self._target_x = self.target_start.x_m
+        self._target_y = self.target_start.y_m
+        self._pose_k = -1
+        self._ego_pose = self.ego_start
+        self._target_pose = self.target_start
+        th = self.scenario.crossing_angle_rad
+        self._edge_offset_m = 0.5 * self.scenario.target_width_m / math.sin(th)
+        self._near_m = math.hypot(self.ego_start.length_m, self.ego_start.width_m)
         self.vehicle = vehicle.initial_state(config.ego_speed_mps, vp)
         self.driver_params = drv.DriverParams(set_speed_mps=config.ego_speed_mps)
         self.driver = drv.initial_state(
             self.driver_params, throttle=vehicle.equilibrium_throttle(config.ego_speed_mps, vp)
         )
-        th = self.target_pose.heading_rad
+        th = self.target_start.heading_rad
         self.target_velocity = (
             config.target_speed_mps * math.cos(th),
             config.target_speed_mps * math.sin(th),
@@ -174,6 +183,7 @@ class PlantNode:
             if msg.name.startswith("V2X_Remote"):
                 continue  # event frames: sent when the 5G link delivers
             self.schedule.append((msg.name, round(msg.cycle_time / 1000.0 / PLANT_STEP_S)))
+        self._schedule_gcd = math.gcd(*(period for _, period in self.schedule))
         ecu_cycle = codec.cycle_time_s("AEB_BrakeRequest")
         assert ecu_cycle is not None
         if round(ecu_cycle / PLANT_STEP_S) != config.ecu_period_steps:
@@ -202,6 +212,30 @@ class PlantNode:
         self._throttle = 0.0
         self._truth: dict[str, list[float]] = {key: [] for key in TRUTH_KEYS}
         self._record()
+
+    # --- poses -----------------------------------------------------------------------------
+    def _poses(self) -> tuple[Pose, Pose]:
+        if self._pose_k != self.k:
+            self._ego_pose = replace(
+                self.ego_start, x_m=self.ego_start.x_m + self.vehicle.distance_m
+            )
+            self._target_pose = replace(self.target_start, x_m=self._target_x, y_m=self._target_y)
+            self._pose_k = self.k
+        return self._ego_pose, self._target_pose
+
+    @property
+    def ego_pose(self) -> Pose:
+        return self._poses()[0]
+
+    @property
+    def target_pose(self) -> Pose:
+        return self._poses()[1]
+
+    def _front_distances(self) -> tuple[float, float]:
+        """Ego front to the conflict point and to the near edge of the target's swept path;
+        world.ego_front_distances for the ego on its road (heading 0, y 0)."""
+        front_x = self.ego_start.x_m + self.vehicle.distance_m + 0.5 * self.ego_start.length_m
+        return -front_x, -front_x - self._edge_offset_m
 
     # --- time ------------------------------------------------------------------------------
     @property
@@ -275,13 +309,8 @@ class PlantNode:
         self.outputs = out
         self._pedal_applied = pedal
         self._throttle = d_out.throttle
-        self.ego_pose = replace(self.ego_start, x_m=self.ego_start.x_m + self.vehicle.distance_m)
-        tp = self.target_pose
-        self.target_pose = replace(
-            tp,
-            x_m=tp.x_m + self.target_velocity[0] * dt,
-            y_m=tp.y_m + self.target_velocity[1] * dt,
-        )
+        self._target_x += self.target_velocity[0] * dt
+        self._target_y += self.target_velocity[1] * dt
         self.k += 1
         self._record()
         self._check_end()
@@ -290,23 +319,20 @@ class PlantNode:
     def _check_end(self) -> None:
         """End on collision; on the ego at rest where nothing can hit it; once either vehicle
         has cleared the other's path while the AEB is not braking (a braking ego is followed
-        to standstill, so that where it stopped is known); or on the time limit."""
-        ego, target = self.ego_pose, self.target_pose
-        # cheap pre-check: centres further apart than the diagonals cannot touch
-        diag = math.hypot(ego.length_m, ego.width_m)
-        near = math.hypot(ego.x_m - target.x_m, ego.y_m - target.y_m) <= diag
+        to standstill, so that where it stopped is known; checked every 10 ms); or on the time
+        limit."""
+        ego_x = self.ego_start.x_m + self.vehicle.distance_m
+        # cheap pre-check: centres further apart than the diagonal cannot touch
+        near = math.hypot(ego_x - self._target_x, self._target_y) <= self._near_m
         stopped = self.vehicle.speed_mps <= STOP_SPEED_MPS
         aeb_engaged = self.cmd_active or (self._cmd_was_fresh and self.cmd_pedal > 0.0)
-        if near and collided(ego, target):
+        if near and collided(*self._poses()):
             self.end_reason = "collision"
-        elif stopped and (
-            ego_front_distances(ego, self.scenario).to_target_path_edge_m > 0.0
-            or target_cleared(ego, target)
-        ):
+        elif stopped and (self._front_distances()[1] > 0.0 or target_cleared(*self._poses())):
             self.end_reason = "ego-stopped"
-        elif not aeb_engaged and target_cleared(ego, target):
+        elif self.k % 10 == 0 and not aeb_engaged and target_cleared(*self._poses()):
             self.end_reason = "target-cleared"
-        elif not aeb_engaged and ego_cleared(ego, target):
+        elif self.k % 10 == 0 and not aeb_engaged and ego_cleared(*self._poses()):
             self.end_reason = "ego-cleared"
         elif self.now_s >= self.config.max_duration_s:
             self.end_reason = "timeout"
@@ -314,21 +340,20 @@ class PlantNode:
     # --- ground truth ----------------------------------------------------------------------
     def _record(self) -> None:
         t = self._truth
-        ego, target = self.ego_pose, self.target_pose
-        dist = ego_front_distances(ego, self.scenario)
+        to_conflict, to_path = self._front_distances()
         out = self.outputs
         t["t_s"].append(self.now_s)
-        t["ego_x_m"].append(ego.x_m)
-        t["ego_y_m"].append(ego.y_m)
-        t["ego_heading_rad"].append(ego.heading_rad)
+        t["ego_x_m"].append(self.ego_start.x_m + self.vehicle.distance_m)
+        t["ego_y_m"].append(0.0)
+        t["ego_heading_rad"].append(0.0)
         t["ego_speed_mps"].append(self.vehicle.speed_mps)
         t["ego_accel_mps2"].append(self.vehicle.accel_mps2)
-        t["target_x_m"].append(target.x_m)
-        t["target_y_m"].append(target.y_m)
-        t["target_heading_rad"].append(target.heading_rad)
+        t["target_x_m"].append(self._target_x)
+        t["target_y_m"].append(self._target_y)
+        t["target_heading_rad"].append(self.target_start.heading_rad)
         t["target_speed_mps"].append(self.config.target_speed_mps)
-        t["ego_front_to_conflict_m"].append(dist.to_conflict_point_m)
-        t["ego_front_to_path_m"].append(dist.to_target_path_edge_m)
+        t["ego_front_to_conflict_m"].append(to_conflict)
+        t["ego_front_to_path_m"].append(to_path)
         t["brake_request_active"].append(float(self.cmd_active))
         t["decel_request_mps2"].append(self.cmd_decel)
         t["brake_pedal_cmd"].append(self.cmd_pedal)
@@ -346,10 +371,10 @@ class PlantNode:
 
     def meta(self) -> dict[str, Any]:
         return {
-            "ego_length_m": self.ego_pose.length_m,
-            "ego_width_m": self.ego_pose.width_m,
-            "target_length_m": self.target_pose.length_m,
-            "target_width_m": self.target_pose.width_m,
+            "ego_length_m": self.ego_start.length_m,
+            "ego_width_m": self.ego_start.width_m,
+            "target_length_m": self.target_start.length_m,
+            "target_width_m": self.target_start.width_m,
             "end_reason": self.end_reason or "aborted",
             "first_trigger": self.first_trigger,
             "first_stage": self.first_stage,
@@ -371,9 +396,13 @@ class PlantNode:
     def _publish(self) -> None:
         k = self.k
         now = self.now_s
-        for name, period in self.schedule:
-            if k % period == 0:
-                self._send(name, self._signals(name))
+        if k % self._schedule_gcd == 0:
+            for name, period in self.schedule:
+                if k % period == 0:
+                    self._send(name, self._signals(name))
+        flight = self.link.in_flight
+        if not flight or flight[0][0] > now:
+            return
         self.link, delivered = sensors.link_deliver(self.link, now)
         for message in delivered:
             age_ms = min(1023.0, max(0.0, sensors.message_age_s(message, now) * 1000.0))
