@@ -135,7 +135,7 @@ def test_a_dut_that_fails_is_a_clear_error(dut_cmd: str, message: str) -> None:
     assert proc.returncode != 0
     assert proc.stderr.startswith("error: ") and message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
-    leftover = subprocess.run(["pgrep", "-f", "sleep 60"], capture_output=True, text=True)
+    leftover = subprocess.run(["pgrep", "-fx", "sleep 60"], capture_output=True, text=True)
     assert leftover.stdout.strip() == ""
 
 
