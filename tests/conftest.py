@@ -22,6 +22,8 @@ import pytest
 
 from dbc.codec import Codec
 
+pytest_plugins = ["pytester"]
+
 THREAD_GRACE_S = 2.0  # a thread that is just finishing (e.g. a joined notifier) may take a moment
 
 _created: list[can.BusABC] = []  # buses created during the current test (strong refs)
