@@ -225,8 +225,10 @@ class EcuNode:
             return
         tyres = [self._fresh(f"CyberTyre_{w}", now_s) for w in WHEELS]
         tyre_ok = all(t is not None and t["Status"] == 0 for t in tyres)
-        newest_tyre = max((self.latest[f"CyberTyre_{w}"].rx_time_s for w in WHEELS), default=0.0)
         fx = fz = None
+        newest_tyre = (
+            max(self.latest[f"CyberTyre_{w}"].rx_time_s for w in WHEELS) if tyre_ok else -math.inf
+        )
         if tyre_ok and newest_tyre > self._last_tyre_rx:
             fx = tuple(float(t["LongForce"]) for t in tyres if t is not None)
             fz = tuple(float(t["VerticalLoad"]) for t in tyres if t is not None)
