@@ -84,6 +84,7 @@ AEB_TRIGGER = (
     (3, "BrakingDistance"),
     (4, "TypeB"),
 )
+AUTH_TARGET = ((0, "None"), (1, "RemoteVehicle"), (2, "FrictionMap"))
 TYRE_STATUS = ((0, "Ok"), (1, "NotAvailable"), (2, "Fault"))
 GNSS_FIX = ((0, "NoFix"), (1, "Standalone"), (2, "Dgnss"), (3, "RtkFloat"), (4, "RtkFixed"))
 
@@ -401,6 +402,23 @@ def vehicle_messages() -> list[Msg]:
                 Sig("MsgAge", 50, 10, 1.0, 0.0, 0.0, 1023.0, "ms", comment="1023 = or older"),
             ),
             ("AEB_ECU",),
+        ),
+        Msg(
+            "V2X_Auth",
+            0x182,
+            "V2X_GW",
+            100,
+            "SecOC-style authenticator sent right after the frames of one V2X message "
+            "(V2X_RemotePos + V2X_RemoteMotion, or V2X_FrictionMap): truncated freshness value "
+            "and truncated HMAC-SHA256 over the data ID, those payloads and the full freshness "
+            "(see dbc/secoc.py). The ECU uses V2X data only once its authenticator verifies.",
+            (
+                Sig("AuthTarget", 0, 4, choices=AUTH_TARGET, comment="Authenticated message"),
+                Sig("Freshness", 8, 24, comment="Low 24 bits of the freshness counter"),
+                Sig("Mac", 32, 32, comment="HMAC-SHA256 truncated to 32 bits"),
+            ),
+            ("AEB_ECU",),
+            e2e=False,
         ),
         Msg(
             "V2X_FrictionMap",

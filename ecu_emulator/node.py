@@ -26,6 +26,7 @@ from typing import Any
 import can
 
 from dbc.codec import Codec, E2EStatus
+from dbc.secoc import AuthStatus, AuthTarget, SecOcReceiver, load_key
 from ecu_emulator.friction import FrictionEstimate, FrictionEstimator, FrictionMeasurement
 from ecu_emulator.logic import ecu as logic
 from ecu_emulator.logic.enums import ActiveSystem, FaultFlag, RadarSensor
@@ -38,6 +39,11 @@ RADAR_PREFIX = {
 }
 WHEELS = ("FL", "FR", "RL", "RR")
 HIL_NODE_ECU = 1  # HIL_TickDone.NodeId value "Ecu" (VAL_ table of hil.dbc)
+AUTH_FRAMES = {
+    AuthTarget.REMOTE_VEHICLE: ("V2X_RemotePos", "V2X_RemoteMotion"),
+    AuthTarget.FRICTION_MAP: ("V2X_FrictionMap",),
+}
+V2X_AUTHENTICATED = frozenset(name for names in AUTH_FRAMES.values() for name in names)
 SYSTEM_NAMES = {
     "none": ActiveSystem.NONE,
     "radar": ActiveSystem.RADAR,
@@ -71,6 +77,7 @@ class EcuNode:
         params: logic.EcuParams,
         node_params: EcuNodeParams | None = None,
         estimator: FrictionEstimator | None = None,
+        v2x_key: bytes | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
@@ -79,6 +86,9 @@ class EcuNode:
         self.estimator = estimator or FrictionEstimator()
         self.state = logic.initial_state(params)
         self.latest: dict[str, _Latest] = {}
+        # V2X frames wait here until their V2X_Auth frame verifies (SecOC-style)
+        self.secoc = SecOcReceiver(v2x_key)
+        self._v2x_pending: dict[str, tuple[bytes, _Latest]] = {}
         self.rejected: Counter[str] = Counter()
         self.last_e2e_error_s = -math.inf
         self.outputs: logic.EcuOutputs | None = None
@@ -119,7 +129,34 @@ class EcuNode:
             return
         if frame.counter_gap:
             self.rejected["counter-gap"] += frame.counter_gap
+        if frame.name in V2X_AUTHENTICATED:
+            self._v2x_pending[frame.name] = (bytes(msg.data), _Latest(frame.signals, now_s))
+            return
+        if frame.name == "V2X_Auth":
+            self._on_auth(frame.signals)
+            return
         self.latest[frame.name] = _Latest(frame.signals, now_s)
+
+    def _on_auth(self, signals: Mapping[str, Any]) -> None:
+        """Promote the pending V2X frames an authenticator covers, if it verifies."""
+        try:
+            target = AuthTarget(int(signals["AuthTarget"]))
+        except ValueError:
+            self.rejected["secoc-bad-target"] += 1
+            return
+        names = AUTH_FRAMES[target]
+        pending = [self._v2x_pending.get(name) for name in names]
+        payloads = None
+        if all(p is not None for p in pending):
+            payloads = b"".join(p[0] for p in pending if p is not None)
+        status = self.secoc.verify(target, payloads, int(signals["Freshness"]), int(signals["Mac"]))
+        if status is not AuthStatus.OK:
+            self.rejected[f"secoc-{status.value}"] += 1
+            return
+        for name, entry in zip(names, pending, strict=True):
+            assert entry is not None
+            self.latest[name] = entry[1]
+            del self._v2x_pending[name]
 
     def _fresh(self, name: str, now_s: float) -> Mapping[str, Any] | None:
         entry = self.latest.get(name)
@@ -398,6 +435,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--system", choices=sorted(SYSTEM_NAMES), default="radar")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument(
+        "--v2x-key-file",
+        default=None,
+        help="hex key that authenticates V2X frames (default: $AEB_HIL_V2X_KEY; none: no V2X)",
+    )
     add_bus_arguments(parser)
     return parser
 
@@ -420,7 +462,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         codec = Codec()
-        node = EcuNode(None, codec, make_params(args.system))
+        node = EcuNode(None, codec, make_params(args.system), v2x_key=load_key(args.v2x_key_file))
         with open_bus(bus_config_from_args(args)) as bus:
             node.bus = bus
             if args.mode == "lockstep":

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shlex
 import subprocess
 import sys
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from dbc.codec import Codec
+from dbc.secoc import KEY_ENV, load_key
 from ecu_emulator.node import EcuNode, make_params
 from hil_runner.errors import HilError
 from hil_runner.inproc import InProcessBus, InProcessChannel
@@ -105,8 +107,9 @@ def run_inprocess(scenario: Scenario, *, trace: str | Path | None = None) -> Run
 
             rec_bus = stack.enter_context(InProcessBus(channel))
             recorder = stack.enter_context(TraceRecorder(rec_bus, trace))
-        plant = PlantNode(plant_bus, Codec(), PlantConfig.from_scenario(scenario))
-        ecu = EcuNode(ecu_bus, Codec(), make_params(scenario.system))
+        key = run_key()
+        plant = PlantNode(plant_bus, Codec(), PlantConfig.from_scenario(scenario, key))
+        ecu = EcuNode(ecu_bus, Codec(), make_params(scenario.system), v2x_key=key)
         plant.start()
         while True:
             if plant.ecu_tick_due:
@@ -222,7 +225,8 @@ def run_processes(
         config = stack.enter_context(default_bus_session(bus_config))
         workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="aeb-hil-run-")))
         # children (our nodes and a DUT command) find the bus through python-can's variables
-        procs = _Processes(session_env(config))
+        # the run's V2X key is configuration of the gateway (plant) and the ECU, never code
+        procs = _Processes({**session_env(config), KEY_ENV: run_key().hex()})
         stack.callback(procs.stop_all)
         recorder = None
         if trace is not None:
@@ -288,6 +292,11 @@ def run_processes(
             recorder.drain()
             count = recorder.count
     return RunResult(result_record(scenario, truth), truth, count)
+
+
+def run_key() -> bytes:
+    """The V2X key of a run: $AEB_HIL_V2X_KEY when the user provisioned one, else random."""
+    return load_key() or secrets.token_bytes(16)
 
 
 def _private_bus(config: Mapping[str, Any] | None) -> bool:

@@ -27,6 +27,7 @@ import can
 import numpy as np
 
 from dbc.codec import Codec
+from dbc.secoc import AuthTarget, SecOcSender, load_key
 from ecu_emulator.logic.enums import RadarSensor
 from hil_runner.clock import PLANT_STEP_S, MonotonicClock
 from plant import driver as drv
@@ -53,6 +54,7 @@ WHEELS = ("FL", "FR", "RL", "RR")
 STOP_SPEED_MPS = 0.05
 HIL_NODE_ECU = 1  # HIL_TickDone.NodeId "Ecu"
 TARGET_VEHICLE_ID = 1
+EVENT_FRAMES = frozenset({"V2X_RemotePos", "V2X_RemoteMotion", "V2X_Auth"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,6 +77,7 @@ class PlantConfig:
     vehicle: vehicle.VehicleParams = dataclass_field(default_factory=vehicle.VehicleParams)
     building_corner_x_m: float | None = None
     building_corner_y_m: float | None = None
+    v2x_key: bytes | None = dataclass_field(default=None, repr=False)  # SecOC key of the gateway
 
     def __post_init__(self) -> None:
         if not 0.0 < self.mu <= 1.5:
@@ -87,7 +90,7 @@ class PlantConfig:
                 raise ValueError(f"{name}: {value!r} outside (0, 200 km/h]")
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> PlantConfig:
+    def from_scenario(cls, scenario: Scenario, v2x_key: bytes | None = None) -> PlantConfig:
         """From the runner's :class:`hil_runner.scenario.Scenario` (km/h, ms)."""
         return cls(
             ego_speed_mps=scenario.ego_kph / 3.6,
@@ -100,6 +103,7 @@ class PlantConfig:
             seed=scenario.seed,
             gnss_mode=scenario.gnss_mode,
             max_duration_s=scenario.max_duration_s,
+            v2x_key=v2x_key,
         )
 
 
@@ -171,6 +175,8 @@ class PlantNode:
         self.link: sensors.Link5GState[sensors.V2VMessage] = sensors.Link5GState()
         self.map_params = sensors.FrictionMapParams(mu_map=config.mu_map)
         self.tyre_params = sensors.CyberTyreParams()
+        # the V2X gateway authenticates what it forwards (no key: it cannot, and says nothing)
+        self.secoc = SecOcSender(config.v2x_key) if config.v2x_key else None
         self.outputs: vehicle.VehicleOutputs | None = None
 
         # schedule: message name -> period in steps, from the DBC
@@ -180,8 +186,8 @@ class PlantNode:
                 continue
             if msg.senders and msg.senders[0] == "AEB_ECU":
                 continue
-            if msg.name.startswith("V2X_Remote"):
-                continue  # event frames: sent when the 5G link delivers
+            if msg.name in EVENT_FRAMES:
+                continue  # sent when the 5G link delivers, or right after what they cover
             self.schedule.append((msg.name, round(msg.cycle_time / 1000.0 / PLANT_STEP_S)))
         self._schedule_gcd = math.gcd(*(period for _, period in self.schedule))
         ecu_cycle = codec.cycle_time_s("AEB_BrakeRequest")
@@ -388,10 +394,16 @@ class PlantNode:
         np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
 
     # --- transmit --------------------------------------------------------------------------
-    def _send(self, name: str, signals: dict[str, Any]) -> None:
+    def _send(self, name: str, signals: dict[str, Any]) -> can.Message:
         msg = self.codec.encode(name, signals, timestamp=self.now_s, saturate=True)
         if self.bus is not None:
             self.bus.send(msg)
+        return msg
+
+    def _authenticate(self, target: AuthTarget, *frames: can.Message) -> None:
+        if self.secoc is not None:
+            payloads = b"".join(bytes(f.data) for f in frames)
+            self._send("V2X_Auth", self.secoc.authenticate(target, payloads))
 
     def _publish(self) -> None:
         k = self.k
@@ -399,18 +411,20 @@ class PlantNode:
         if k % self._schedule_gcd == 0:
             for name, period in self.schedule:
                 if k % period == 0:
-                    self._send(name, self._signals(name))
+                    msg = self._send(name, self._signals(name))
+                    if name == "V2X_FrictionMap":
+                        self._authenticate(AuthTarget.FRICTION_MAP, msg)
         flight = self.link.in_flight
         if not flight or flight[0][0] > now:
             return
         self.link, delivered = sensors.link_deliver(self.link, now)
         for message in delivered:
             age_ms = min(1023.0, max(0.0, sensors.message_age_s(message, now) * 1000.0))
-            self._send(
+            pos = self._send(
                 "V2X_RemotePos",
                 {"VehicleId": message.vehicle_id, "PosX": message.x_m, "PosY": message.y_m},
             )
-            self._send(
+            motion = self._send(
                 "V2X_RemoteMotion",
                 {
                     "VehicleId": message.vehicle_id,
@@ -419,6 +433,7 @@ class PlantNode:
                     "MsgAge": round(age_ms),
                 },
             )
+            self._authenticate(AuthTarget.REMOTE_VEHICLE, pos, motion)
 
     def _signals(self, name: str) -> dict[str, Any]:
         builder = _BUILDERS.get(name)
@@ -775,7 +790,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             scenario = Scenario.from_dict(json.loads(args.scenario))
         except json.JSONDecodeError as exc:
             raise ValueError(f"--scenario: not JSON: {exc}") from None
-        plant = PlantNode(None, Codec(), PlantConfig.from_scenario(scenario))
+        plant = PlantNode(None, Codec(), PlantConfig.from_scenario(scenario, load_key()))
         with open_bus(bus_config_from_args(args)) as bus:
             plant.bus = bus
             if args.mode == "lockstep":

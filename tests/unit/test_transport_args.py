@@ -136,7 +136,11 @@ def test_open_bus_opens_a_virtual_bus() -> None:
 @pytest.mark.parametrize(
     ("config", "names"),
     [
-        ({"interface": "socketcan", "channel": "vcan0"}, "socketcan channel vcan0"),
+        pytest.param(
+            {"interface": "socketcan", "channel": "vcan9"},
+            "socketcan channel vcan9",
+            id="missing-socketcan-channel",
+        ),
         ({"interface": "no-such-interface", "channel": "x"}, "no-such-interface channel x"),
     ],
 )
