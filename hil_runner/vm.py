@@ -7,28 +7,31 @@ emulation, TCG, unless ``--accel kvm``), shares the host's ``/`` read-only over 
 virtual environment. The guest command's stdout and stderr stream to the host's stdout live; its
 exit code is ``hil vm``'s exit code.
 
-How a run goes (all measured on a 2-core TCG host, see docs/ci-vcan.md):
+How a run goes (timings from a 2-core host under TCG, see docs/ci-vcan.md):
 
-1. The host builds a tiny initramfs (about 3 MB, well under a second): a static busybox, an
-   ``/init`` script and the kernel modules it needs before the host's ``/`` is mounted
-   (virtio-pci, virtio-console, 9p over virtio, overlayfs), resolved with the kernel's own
-   ``modules.dep`` and decompressed if the kernel ships ``.ko.xz``/``.ko.gz``/``.ko.zst``.
-2. QEMU boots (``q35``: the ``microvm`` machine hung about one boot in ten under TCG) with three
+1. The host builds a tiny initramfs (about 3.7 MB, in milliseconds): a static busybox, an
+   ``/init`` script and the kernel modules it loads (virtio-pci, virtio-console, 9p over virtio,
+   overlayfs, can, can-raw, can-bcm, vcan), resolved with the kernel's own ``modules.dep`` and
+   decompressed if the kernel ships ``.ko.xz``/``.ko.gz``/``.ko.zst``. It boots the kernel's
+   uncompressed ELF through its PVH entry point (unpacked once into ``~/.cache/aeb-hil``), which
+   saves the 3.5 s a bzImage spends decompressing itself under emulation.
+2. QEMU boots (``q35``; the ``microvm`` machine hung about one boot in ten under TCG) with three
    9p shares: the host's ``/`` read-only (``cache=loose``: nothing on it changes during a run), a
-   private read-write control directory (the command script, the exit code) and the results
-   directory (``--out``), read-write, mounted at its own host path. The kernel console (quiet)
+   private read-write control directory (the guest scripts, the exit code) and the results
+   directory (``--out``), read-write and mounted at its own host path. The kernel console (quiet)
    goes to a log file; the command's output has a virtio serial port of its own, so kernel noise
    never mixes with it and binary output passes unchanged.
-3. ``/init`` mounts the host's ``/``, puts tmpfs overlays on ``/etc /var /root /tmp`` (writes land
-   in guest memory), and ``switch_root``s into it (a plain ``chroot`` breaks the kernel's module
-   autoloading: ``socket(AF_CAN)`` then fails with errno 97). From there the host's own
-   ``/lib/modules``, ``modprobe`` and ``ip`` are used: ``modprobe vcan``, ``ip link add dev vcan0
-   type vcan``, ``ip link set up vcan0``.
+3. ``/init`` loads the modules, brings up ``lo`` and ``vcan0`` (``ip link add dev vcan0 type
+   vcan``), mounts the host's ``/``, puts tmpfs overlays on ``/etc /var /root /tmp`` (writes land
+   in guest memory) and ``switch_root``s into it (a plain ``chroot`` breaks the kernel's module
+   autoloading: ``socket(AF_CAN)`` then fails with errno 97). The host's ``/lib/modules`` is then
+   the guest's, so ``modprobe`` and autoloading work as usual.
 4. COMMAND runs with a clean environment (:func:`guest_environment`): the host's ``PATH`` with the
    virtual environment's ``bin`` first, ``HOME=/root`` and ``TMPDIR=/tmp`` (tmpfs),
    ``PYTHONDONTWRITEBYTECODE=1``, ``PYTHONUNBUFFERED=1``, ``AEB_HIL_IN_VM=1``,
-   ``AEB_HIL_VM_OUT`` (the writable results directory) and ``PYTEST_ADDOPTS=-p no:cacheprovider``
-   (the tree is read-only). Then the guest powers itself off and the host reads the exit code.
+   ``AEB_HIL_VM_OUT`` (the writable results directory), ``PYTEST_ADDOPTS=-p no:cacheprovider`` and
+   ``HYPOTHESIS_STORAGE_DIRECTORY=/tmp/.hypothesis`` (the tree is read-only). Then the guest powers
+   itself off and the host reads the exit code.
 
 The host waits at most ``--timeout`` seconds (boot included), kills QEMU on timeout, on SIGINT,
 SIGTERM or SIGHUP, and QEMU dies with its parent (``PR_SET_PDEATHSIG``) even if ``hil`` is killed
@@ -91,6 +94,7 @@ OUT_TAG = "aebout"
 OUT_PORT_NAME = "aeb.out"  # virtio serial port of the command's stdout+stderr
 GUEST_CTL_DIR = "/run/aeb-hil/ctl"
 GUEST_DEFAULT_OUT = GUEST_CTL_DIR + "/out"
+GUEST_HOSTNAME = "aeb-hil-vm"
 
 # Kernel command line: quiet (the console is a log file anyway), power off instead of rebooting
 # on a panic (with -no-reboot QEMU then exits), no keyboard/mouse probing, no Spectre
@@ -201,6 +205,8 @@ def find_kernel(kernel: Path | None = None, boot_dir: Path | None = None) -> Ker
     if kernel is None and os.environ.get("AEB_HIL_VM_KERNEL"):
         kernel = Path(os.environ["AEB_HIL_VM_KERNEL"])
     if kernel is not None:
+        if not kernel.is_file():
+            raise HilError(f"kernel {kernel}: no such file")
         image = _kernel_image(kernel.resolve(), modules_root)
         if image is None:
             raise HilError(
@@ -305,6 +311,11 @@ def decompress_kernel(payload: bytes) -> bytes | None:
     return None
 
 
+def is_pvh_elf(data: bytes) -> bool:
+    """Whether ``data`` is an ELF kernel with a PVH entry point (bootable by QEMU's -kernel)."""
+    return data.startswith(b"\x7fELF") and _PVH_NOTE.search(data) is not None
+
+
 def boot_image(kernel: KernelImage, scratch: Path) -> Path:
     """What QEMU boots: the cached uncompressed PVH vmlinux when there is one, else the bzImage."""
     stat = kernel.vmlinuz.stat()
@@ -317,7 +328,7 @@ def boot_image(kernel: KernelImage, scratch: Path) -> Path:
         return kernel.vmlinuz
     payload = bzimage_payload(kernel.vmlinuz.read_bytes())
     elf = decompress_kernel(payload) if payload is not None else None
-    usable = elf is not None and elf.startswith(b"\x7fELF") and _PVH_NOTE.search(elf) is not None
+    usable = elf is not None and is_pvh_elf(elf)
     try:
         cached.parent.mkdir(parents=True, exist_ok=True)
         if not usable:
@@ -507,6 +518,7 @@ fail() {{
 mount -t proc proc /proc
 mount -t sysfs sysfs /sys
 mount -t devtmpfs devtmpfs /dev || fail "mount devtmpfs"
+hostname {GUEST_HOSTNAME}
 for m in $(cat /modules/order); do insmod "/modules/$m" || fail "insmod $m"; done
 mount -t 9p -o ro,cache=loose,{NINEP_OPTIONS} {ROOT_TAG} /newroot || fail "mount host /"
 mount -t tmpfs -o mode=0755 tmpfs /newroot/run || fail "tmpfs on /run"
@@ -617,6 +629,8 @@ def guest_environment(
         PYTHONDONTWRITEBYTECODE="1",
         PYTHONUNBUFFERED="1",
         PYTEST_ADDOPTS=f"{addopts} {PYTEST_NO_CACHE}".strip(),
+        # hypothesis keeps its example database in ./.hypothesis: read-only here
+        HYPOTHESIS_STORAGE_DIRECTORY=host.get("HYPOTHESIS_STORAGE_DIRECTORY", "/tmp/.hypothesis"),
         AEB_HIL_IN_VM="1",
         AEB_HIL_VM_OUT=out_path,
     )
@@ -717,7 +731,10 @@ def _tail(path: Path, lines: int = CONSOLE_TAIL_LINES) -> str:
         text = path.read_text(errors="replace")
     except OSError:
         return ""
-    return "\n".join(text.replace("\r", "").splitlines()[-lines:])
+    kept = [
+        line for line in text.replace("\r", "").splitlines() if "terminating on signal" not in line
+    ]
+    return "\n".join(kept[-lines:])  # (QEMU's note that we stopped it says nothing new)
 
 
 def run_vm(
@@ -887,9 +904,15 @@ class _Signalled(Exception):
 
 @contextlib.contextmanager
 def _signals_raise(signums: Sequence[int]) -> Iterator[None]:
-    """SIGTERM/SIGHUP raise :class:`_Signalled` in the main thread (so ``finally`` stops QEMU)."""
+    """SIGTERM/SIGHUP raise :class:`_Signalled`, SIGINT KeyboardInterrupt (``finally`` stops QEMU).
+
+    SIGINT gets a handler too: a process started in the background by a non-interactive shell
+    inherits SIGINT ignored, and an ignored Ctrl-C must not leave the guest running unnoticed.
+    """
 
     def handler(signum: int, frame: FrameType | None) -> None:
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt  # as usual, even where SIGINT was ignored at start-up
         raise _Signalled(signum)
 
     if threading.current_thread() is not threading.main_thread():
@@ -983,7 +1006,7 @@ def cmd_vm(args: argparse.Namespace) -> int:
         verbose=args.verbose,
     )
     try:
-        with _signals_raise((signal.SIGTERM, signal.SIGHUP)):
+        with _signals_raise((signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
             result = run_vm(argv, config)
     except _Signalled as exc:
         print(f"error: vm: stopped by {exc} (the guest was killed)", file=sys.stderr)
