@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from hil_runner.errors import HilError
-from hil_runner.scenario import FIELDS, MODES, SYSTEMS, Scenario
-from hil_runner.sweep import EXECUTORS, GRIDS, grid_scenarios, summarise, sweep
+from hil_runner.scenario import FIELDS, MODES, RADARS, SYSTEMS, VARIANTS, Scenario
+from hil_runner.sweep import EXECUTORS, GRIDS, SPECIAL_GRIDS, grid_scenarios, summarise, sweep
 
 TRACE_SUFFIXES = (".log", ".asc", ".blf")
 SERIES_STEP_S = 0.01  # time series in the result JSON are decimated to the ECU period
@@ -37,6 +37,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="5G message loss probability")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--gnss", choices=("rtk", "standalone"), default="rtk")
+    p.add_argument("--variant", choices=VARIANTS, default="collision", help="target motion")
+    p.add_argument("--gnss-outage-s", type=float, default=None, help="GNSS silent from then on")
+    p.add_argument("--radar-dropout", choices=RADARS, default=None, help="a radar sends nothing")
+    p.add_argument(
+        "--kill",
+        default=None,
+        metavar="NODE@S",
+        help="fault: kill the ecu or plant process S seconds after the start (ecu@2.5)",
+    )
     p.add_argument("--mode", choices=MODES, default="lockstep")
     p.add_argument("--dut", choices=("builtin", "external"), default="builtin")
     p.add_argument("--dut-cmd", default=None, help="command that starts the external ECU")
@@ -53,7 +62,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=cmd_run)
 
     s = sub.add_parser("sweep", help="many runs over a grid", description="Sweep a grid.")
-    s.add_argument("--grid", choices=sorted(GRIDS), default="paper")
+    s.add_argument("--grid", choices=sorted((*GRIDS, *SPECIAL_GRIDS)), default="paper")
     s.add_argument("--system", nargs="+", choices=SYSTEMS, default=["radar"])
     s.add_argument("--field", nargs="+", choices=FIELDS, default=["obstructed"])
     s.add_argument("--mu", nargs="+", type=float, default=[0.85])
@@ -113,6 +122,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed,
         mode=args.mode,
         gnss_mode=args.gnss,
+        variant=args.variant,
+        gnss_outage_s=args.gnss_outage_s,
+        radar_dropout=args.radar_dropout,
     )
     external = args.dut == "external"
     if args.dut_cmd and not external:
@@ -128,6 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         dut_cmd=args.dut_cmd,
         dut_external=external,
         start_timeout_s=args.start_timeout,
+        kill=args.kill,
     )
     wall_s = time.monotonic() - started
     record = dict(result.record)

@@ -10,6 +10,9 @@ SYSTEMS = ("none", "radar", "type-a", "type-b")
 FIELDS = ("open", "obstructed")
 MODES = ("inprocess", "lockstep", "realtime")
 GNSS_MODES = ("rtk", "standalone")
+# the target's motion: a collision course, or a nuisance case that must never make the AEB brake
+VARIANTS = ("collision", "ahead", "behind", "parallel", "stops", "away")
+RADARS = ("front", "left", "right")
 MAX_KPH = 200.0
 
 
@@ -29,12 +32,23 @@ class Scenario:
     mode: str = "inprocess"
     gnss_mode: str = "rtk"
     max_duration_s: float = 30.0
+    variant: str = "collision"
+    offset_s: float = 1.5  # ahead/behind: how much earlier/later the target crosses
+    gnss_outage_s: float | None = None  # GNSS (ego and V2V) silent from this time on
+    radar_dropout: str | None = None  # this radar sends nothing
+    label: str = ""  # free text carried into the result (e.g. the fault of a faults sweep)
 
     def __post_init__(self) -> None:
         _choice("system", self.system, SYSTEMS)
         _choice("field", self.field, FIELDS)
         _choice("mode", self.mode, MODES)
         _choice("gnss_mode", self.gnss_mode, GNSS_MODES)
+        _choice("variant", self.variant, VARIANTS)
+        _in_range("offset_s", self.offset_s, 0.0, 10.0)
+        if self.gnss_outage_s is not None:
+            _in_range("gnss_outage_s", self.gnss_outage_s, 0.0, 600.0)
+        if self.radar_dropout is not None:
+            _choice("radar_dropout", self.radar_dropout, RADARS)
         _in_range("mu", self.mu, 0.0, 1.5, low_open=True)
         if self.mu_map is not None:
             _in_range("mu_map", self.mu_map, 0.0, 1.5, low_open=True)

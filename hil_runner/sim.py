@@ -62,7 +62,17 @@ def result_record(scenario: Scenario, truth: Mapping[str, Any]) -> dict[str, Any
         **verdict,
         "end_reason": str(truth.get("end_reason", "")),
     }
-    for key in ("first_trigger", "first_stage", "brake_command_timeouts"):
+    if scenario.variant != "collision":
+        record["variant"] = scenario.variant
+    if scenario.label:
+        record["label"] = scenario.label
+    for key in (
+        "first_trigger",
+        "first_stage",
+        "brake_command_timeouts",
+        "ecu_fault_flags",
+        "ecu_states",
+    ):
         if key in truth:
             record[key] = truth[key]
     return record
@@ -76,14 +86,20 @@ def run(
     dut_cmd: str | None = None,
     dut_external: bool = False,
     start_timeout_s: float = 30.0,
+    kill: str | None = None,
 ) -> RunResult:
     """Run ``scenario`` in its mode and return the verdict (the Python API the CLI uses).
+
+    ``kill``: fault injection, ``"ecu@S"`` or ``"plant@S"`` kills that process S seconds after
+    the plant started; the run then ends with a :class:`HilError` naming the dead process.
 
     ``start_timeout_s``: how long the plant waits for the ECU (or DUT) to answer on the bus.
     """
     if scenario.mode == "inprocess":
         if dut_external:
             raise HilError("--dut external needs --mode lockstep or realtime (separate processes)")
+        if kill:
+            raise HilError("--kill needs --mode lockstep or realtime (separate processes)")
         return run_inprocess(scenario, trace=trace)
     return run_processes(
         scenario,
@@ -92,7 +108,23 @@ def run(
         dut_cmd=dut_cmd,
         dut_external=dut_external,
         start_timeout_s=start_timeout_s,
+        kill=kill,
     )
+
+
+def parse_kill(kill: str | None) -> tuple[str, float] | None:
+    """``"ecu@2.5"`` -> ("ECU", 2.5); None stays None."""
+    if not kill:
+        return None
+    node, _, when = kill.partition("@")
+    names = {"ecu": "ECU", "dut": "DUT", "plant": "plant"}
+    try:
+        seconds = float(when)
+    except ValueError:
+        seconds = -1.0
+    if node.lower() not in names or seconds < 0:
+        raise HilError(f"--kill: {kill!r} is not NODE@SECONDS with NODE ecu, dut or plant")
+    return names[node.lower()], seconds
 
 
 # --- inprocess ---------------------------------------------------------------------------------
@@ -213,6 +245,7 @@ def run_processes(
     dut_cmd: str | None = None,
     dut_external: bool = False,
     start_timeout_s: float = 30.0,
+    kill: str | None = None,
 ) -> RunResult:
     from hil_runner.transport import default_bus_session, open_bus, session_env
 
@@ -269,21 +302,40 @@ def run_processes(
             ],
             workdir / "plant.log",
         )
-        deadline = time.monotonic() + start_timeout_s + 20 * scenario.max_duration_s
+        plant_started = time.monotonic()
+        deadline = plant_started + start_timeout_s + 20 * scenario.max_duration_s
+        to_kill = parse_kill(kill)
+        killed_at: float | None = None
+
+        def _detail(log: Path) -> str:
+            tail = _tail(log)
+            text = f": {tail}" if tail else ""
+            if killed_at is not None:
+                text += f" (killed by --kill; detected {time.monotonic() - killed_at:.3f} s later)"
+            return text
+
         while plant.poll() is None:
+            if to_kill is not None and time.monotonic() - plant_started >= to_kill[1]:
+                victim = procs.procs.get(to_kill[0])
+                if victim is None:
+                    raise HilError(f"--kill: no {to_kill[0]} process in this run")
+                _signal_group(victim, 9)
+                killed_at = time.monotonic()
+                to_kill = None
             dead = procs.dead()
             if dead is not None and dead[0] != "plant":
                 name, code = dead
                 log = workdir / ("dut.log" if name == "DUT" else "ecu.log")
                 raise HilError(
-                    f"{name} process exited with status {code} during the run: {_tail(log)}"
+                    f"{name} process exited with status {code} during the run{_detail(log)}"
                 )
             if time.monotonic() > deadline:
                 raise HilError("run timed out: the plant did not finish")
             time.sleep(PROCESS_POLL_S)
         if plant.returncode != 0:
             raise HilError(
-                f"plant exited with status {plant.returncode}: {_tail(workdir / 'plant.log')}"
+                f"plant process exited with status {plant.returncode} during the run"
+                f"{_detail(workdir / 'plant.log')}"
             )
         procs.stop_all()
         truth = load_truth(truth_path)

@@ -27,6 +27,19 @@ GRIDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     ),
 }
 EXECUTORS = ("local", "dask", "ray")
+NUISANCE_VARIANTS = ("ahead", "behind", "parallel", "stops", "away")
+NUISANCE_SPEEDS_KPH = (20.0, 40.0, 60.0)
+# the fault table: (label, changes to a 60/60 km/h run)
+FAULTS: tuple[tuple[str, dict[str, object]], ...] = (
+    *((f"5G loss {int(p * 100)} %", {"loss": p}) for p in (0.0, 0.1, 0.3, 0.5)),
+    *((f"5G latency {ms} ms", {"latency_ms": float(ms)}) for ms in (10, 50, 100, 200)),
+    ("GNSS outage from 1 s", {"gnss_outage_s": 1.0}),
+    ("right radar drops out", {"radar_dropout": "right"}),
+    ("front radar drops out", {"radar_dropout": "front"}),
+    ("map mu 0.85 on real 0.4", {"mu": 0.4, "mu_map": 0.85}),
+    ("map mu 0.4 on real 0.85", {"mu": 0.85, "mu_map": 0.4}),
+)
+SPECIAL_GRIDS = ("nuisance", "faults")
 
 
 def grid_scenarios(
@@ -38,10 +51,38 @@ def grid_scenarios(
     mu_maps: Sequence[float | None] = (None,),
     base: Scenario | None = None,
 ) -> list[Scenario]:
-    """Every scenario of ``grid`` for each combination of system, field, mu and map mu."""
-    if grid not in GRIDS:
-        raise HilError(f"unknown grid {grid!r} (choose from {', '.join(GRIDS)})")
+    """Every scenario of ``grid`` for each combination of system, field, mu and map mu.
+
+    ``nuisance``: targets that never cross the ego's path in time (5 variants x 3 x 3 speeds);
+    ``faults``: the fault table at 60/60 km/h (5G loss and latency, GNSS outage, a radar
+    dropping out, a wrong map friction).
+    """
     base = base or Scenario()
+    if grid == "nuisance":
+        return [
+            replace(base, system=system, field=fld, mu=mu, variant=variant, ego_kph=e, target_kph=t)
+            for system, fld, mu in itertools.product(systems, fields, mus)
+            for variant in NUISANCE_VARIANTS
+            for e in NUISANCE_SPEEDS_KPH
+            for t in NUISANCE_SPEEDS_KPH
+        ]
+    if grid == "faults":
+        return [
+            replace(
+                base,
+                system=system,
+                field=fld,
+                ego_kph=60.0,
+                target_kph=60.0,
+                label=label,
+                **{"mu": mus[0], **changes},  # type: ignore[arg-type]
+            )
+            for system, fld in itertools.product(systems, fields)
+            for label, changes in FAULTS
+        ]
+    if grid not in GRIDS:
+        choices = ", ".join((*GRIDS, *SPECIAL_GRIDS))
+        raise HilError(f"unknown grid {grid!r} (choose from {choices})")
     egos, targets = GRIDS[grid]
     return [
         replace(

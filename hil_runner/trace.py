@@ -46,6 +46,12 @@ RECV_POLL_S = 0.1  # longest blocking receive of the recording loop (signals are
 DRAIN_QUIET_S = 0.2  # threaded drain: the bus counts as quiet after this long without a frame
 DRAIN_TIMEOUT_S = 5.0
 ASC_END = b"End TriggerBlock"
+PERIOD_TOLERANCE = 0.05  # a period "within tolerance" is within 5 % of the DBC cycle time
+# the ECU's reaction: inputs that can trigger it (message-name prefixes) and its output
+REACTION_INPUT_PREFIXES = ("Radar", "V2X_Remote")
+RADAR_VALID_SIGNAL = "ObjValid"  # a radar object frame with ObjValid=0 reports nothing
+REACTION_OUTPUT = "AEB_BrakeRequest"
+REACTION_ACTIVE_SIGNAL = "BrakeRequestActive"
 
 
 # --- writing ---------------------------------------------------------------------------------
@@ -314,7 +320,64 @@ class MessageStats:
     counter_gaps: int = 0  # frames missing by the alive counter (corrupted ones count as present)
     checksum_errors: int = 0
     other_e2e_errors: int = 0  # repeated, wrong sequence, bad length, out of range
+    period_p50_s: float | None = None  # the intervals themselves (not their deviation)
+    period_p99_s: float | None = None
+    period_max_s: float | None = None
+    within_tolerance: float | None = None  # share of intervals within PERIOD_TOLERANCE of cycle
     timestamps: list[float] = field(default_factory=list, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Reaction:
+    """One activation of the ECU seen on the bus: the last radar/V2X frame before the first
+    active request, and that request.
+
+    ``direct``: the input came after the previous (inactive) request, i.e. within the ECU cycle
+    that activated; otherwise the ECU activated on a later tick without a new radar/V2X frame
+    (a warning phase, a track confirmation, TTC falling with time). ``input_*`` are None when
+    the trace has no radar/V2X frame before the request.
+    """
+
+    request_time_s: float
+    input_name: str | None
+    input_time_s: float | None
+    direct: bool
+
+    @property
+    def latency_s(self) -> float | None:
+        return None if self.input_time_s is None else self.request_time_s - self.input_time_s
+
+
+@dataclass(frozen=True, slots=True)
+class EcuStats:
+    """The ECU's output on the bus: its request period and how fast it reacts.
+
+    - an activation is an ``AEB_BrakeRequest`` with ``BrakeRequestActive = 1`` whose previous
+      request (E2E-valid) had it 0; its reaction latency runs from the last radar object frame
+      (``ObjValid = 1``) or V2X remote-vehicle frame before it to that request (:class:`Reaction`);
+    - the input-to-output latency runs from every such input frame to the next request: the
+      part of any reaction that the ECU's scheduling adds (waiting for its tick, computing,
+      sending), whatever the logic decides.
+
+    All times are the trace's timestamps (the receiving bus's clock).
+    """
+
+    request: str
+    requests: int
+    period_mean_s: float | None
+    period_p99_s: float | None
+    within_tolerance: float | None
+    reactions: tuple[Reaction, ...]
+    latency_p50_s: float | None
+    latency_p99_s: float | None
+    latency_max_s: float | None
+    input_to_output_p50_s: float | None
+    input_to_output_p99_s: float | None
+    input_to_output_max_s: float | None
+
+    @property
+    def activations(self) -> int:
+        return len(self.reactions)
 
 
 @dataclass(frozen=True, slots=True)
@@ -326,18 +389,26 @@ class TraceStats:
     bus_load: float | None  # bits / duration / bitrate; None for less than two frames
     bitrate_bps: int
     fd_frames: int  # CAN FD frames: not in the load
+    ecu: EcuStats | None = None  # None: no AEB_BrakeRequest in the trace
 
 
 def trace_stats(
-    messages: Iterable[can.Message], codec: Codec, bitrate_bps: int = BITRATE_BPS
+    messages: Iterable[can.Message],
+    codec: Codec,
+    bitrate_bps: int = BITRATE_BPS,
+    *,
+    tolerance: float = PERIOD_TOLERANCE,
 ) -> TraceStats:
-    """Per-message counts, periods, jitter, counter gaps, checksum errors; total bus load.
+    """Per-message counts, periods, jitter, counter gaps, checksum errors; total bus load; the
+    ECU's request period and reaction latency (:class:`EcuStats`) when the trace has requests.
 
     ``codec`` should be fresh and allow counter jumps up to 15 (``max_counter_delta``), so that
-    every frame missing by the 4-bit counter is counted as a gap.
+    every frame missing by the 4-bit counter is counted as a gap. ``tolerance``: the relative
+    deviation from the DBC cycle time that counts as on time (``within_tolerance``).
     """
     by_id: dict[tuple[int, bool], MessageStats] = {}
     last_counter: dict[int, int] = {}  # frame ID -> alive counter of its last frame
+    reactions = _ReactionTracker()
     frames = bits = fd_frames = 0
     first = last = None
     for msg in messages:
@@ -370,18 +441,89 @@ def trace_stats(
             stats.other_e2e_errors += 1
         if codec.is_protected(frame.name):
             stats.counter_gaps += _counter_gap(codec, frame, msg, last_counter)
+        if frame.signals:  # E2E-valid and in range
+            reactions.feed(frame, msg.timestamp)
     for stats in by_id.values():
-        intervals = np.diff(np.asarray(stats.timestamps))
-        if intervals.size:
-            stats.mean_period_s = float(intervals.mean())
-            if stats.cycle_time_s is not None:
-                deviation = np.abs(intervals - stats.cycle_time_s)
-                stats.jitter_p50_s = float(np.percentile(deviation, 50))
-                stats.jitter_p99_s = float(np.percentile(deviation, 99))
+        _periods(stats, tolerance)
     duration = (last - first) if first is not None and last is not None else 0.0
     load = bits / duration / bitrate_bps if duration > 0 else None
     ordered = tuple(sorted(by_id.values(), key=lambda s: (s.frame_id, s.name)))
-    return TraceStats(ordered, frames, duration, bits, load, bitrate_bps, fd_frames)
+    request = next((s for s in ordered if s.name == REACTION_OUTPUT), None)
+    ecu = None if request is None else reactions.result(request)
+    return TraceStats(ordered, frames, duration, bits, load, bitrate_bps, fd_frames, ecu)
+
+
+def _percentile(values: np.ndarray | list[float], q: float) -> float | None:
+    """Linear-interpolation percentile (numpy's default); None for no values."""
+    array = np.asarray(values, dtype=float)
+    return float(np.percentile(array, q)) if array.size else None
+
+
+def _periods(stats: MessageStats, tolerance: float) -> None:
+    """Fill in the period figures of ``stats`` from its timestamps."""
+    intervals = np.diff(np.asarray(stats.timestamps))
+    if not intervals.size:
+        return
+    stats.mean_period_s = float(intervals.mean())
+    stats.period_p50_s = _percentile(intervals, 50)
+    stats.period_p99_s = _percentile(intervals, 99)
+    stats.period_max_s = float(intervals.max())
+    if stats.cycle_time_s is not None:
+        deviation = np.abs(intervals - stats.cycle_time_s)
+        stats.jitter_p50_s = _percentile(deviation, 50)
+        stats.jitter_p99_s = _percentile(deviation, 99)
+        # 1 ns of slack: a period of exactly 5 % off must not flip on float rounding
+        on_time = deviation <= tolerance * stats.cycle_time_s + 1e-9
+        stats.within_tolerance = float(np.count_nonzero(on_time)) / intervals.size
+
+
+class _ReactionTracker:
+    """Follows radar/V2X input frames and the ECU's requests through a trace (in file order)."""
+
+    def __init__(self) -> None:
+        self.previous_active: bool | None = None  # None: no request seen yet
+        self.last_input: tuple[str, float] | None = None
+        self.pending: list[float] = []  # times of the inputs since the last request
+        self.reactions: list[Reaction] = []
+        self.input_to_output: list[float] = []
+
+    def feed(self, frame: Frame, t_s: float) -> None:
+        if frame.name == REACTION_OUTPUT:
+            active = bool(frame.signals.get(REACTION_ACTIVE_SIGNAL, 0))
+            if active and self.previous_active is False:
+                name, t_in = self.last_input or (None, None)
+                self.reactions.append(Reaction(t_s, name, t_in, bool(self.pending)))
+            self.previous_active = active
+            self.input_to_output.extend(t_s - t_in for t_in in self.pending)
+            self.pending.clear()
+        elif _is_reaction_input(frame):
+            self.last_input = (frame.name, t_s)
+            self.pending.append(t_s)
+
+    def result(self, request: MessageStats) -> EcuStats:
+        latencies = [r.latency_s for r in self.reactions if r.latency_s is not None]
+        paths = self.input_to_output
+        return EcuStats(
+            request=request.name,
+            requests=request.count,
+            period_mean_s=request.mean_period_s,
+            period_p99_s=request.period_p99_s,
+            within_tolerance=request.within_tolerance,
+            reactions=tuple(self.reactions),
+            latency_p50_s=_percentile(latencies, 50),
+            latency_p99_s=_percentile(latencies, 99),
+            latency_max_s=max(latencies) if latencies else None,
+            input_to_output_p50_s=_percentile(paths, 50),
+            input_to_output_p99_s=_percentile(paths, 99),
+            input_to_output_max_s=max(paths) if paths else None,
+        )
+
+
+def _is_reaction_input(frame: Frame) -> bool:
+    if not frame.name.startswith(REACTION_INPUT_PREFIXES):
+        return False
+    valid = frame.signals.get(RADAR_VALID_SIGNAL)
+    return valid is None or bool(valid)  # V2X frames have no ObjValid
 
 
 def _counter_gap(codec: Codec, frame: Frame, msg: can.Message, last: dict[int, int]) -> int:
@@ -415,25 +557,54 @@ def _ms(value: float | None) -> str:
     return "-" if value is None else f"{value * 1000:.3f}"
 
 
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{value * 100:.1f}%"
+
+
 def format_stats(stats: TraceStats) -> str:
     head = (
         f"{'message':<24} {'count':>7} {'cycle ms':>9} {'period ms':>10} "
-        f"{'jit p50 ms':>10} {'jit p99 ms':>10} {'gaps':>5} {'crc err':>7} {'e2e err':>7}"
+        f"{'jit p50 ms':>10} {'jit p99 ms':>10} {'per p99 ms':>10} {'on time':>7} "
+        f"{'gaps':>5} {'crc err':>7} {'e2e err':>7}"
     )
     lines = [head]
     for m in stats.messages:
         lines.append(
             f"{m.name:<24} {m.count:>7} {_ms(m.cycle_time_s):>9} {_ms(m.mean_period_s):>10} "
-            f"{_ms(m.jitter_p50_s):>10} {_ms(m.jitter_p99_s):>10} {m.counter_gaps:>5} "
+            f"{_ms(m.jitter_p50_s):>10} {_ms(m.jitter_p99_s):>10} {_ms(m.period_p99_s):>10} "
+            f"{_share(m.within_tolerance):>7} {m.counter_gaps:>5} "
             f"{m.checksum_errors:>7} {m.other_e2e_errors:>7}"
         )
     load = "-" if stats.bus_load is None else f"{stats.bus_load * 100:.2f} %"
     lines.append(
         f"total: {stats.frames} frames in {stats.duration_s:.3f} s, bus load {load} at "
-        f"{stats.bitrate_bps / 1000:g} kbit/s (worst-case bit stuffing)"
+        f"{stats.bitrate_bps / 1000:g} kbit/s (worst-case bit stuffing); on time = period "
+        f"within {PERIOD_TOLERANCE * 100:g} % of the DBC cycle time"
     )
     if stats.fd_frames:
         lines.append(f"  {stats.fd_frames} CAN FD frames not counted in the load")
+    ecu = stats.ecu
+    if ecu is not None:
+        lines.append(
+            f"ecu: {ecu.request} period mean {_ms(ecu.period_mean_s)} ms, "
+            f"p99 {_ms(ecu.period_p99_s)} ms, on time {_share(ecu.within_tolerance)}"
+        )
+        if ecu.input_to_output_p50_s is not None:
+            lines.append(
+                f"ecu: input-to-output (radar/V2X frame -> next {ecu.request}): "
+                f"p50 {_ms(ecu.input_to_output_p50_s)} ms, p99 {_ms(ecu.input_to_output_p99_s)} "
+                f"ms, max {_ms(ecu.input_to_output_max_s)} ms"
+            )
+        if ecu.reactions:
+            direct = sum(1 for r in ecu.reactions if r.direct)
+            lines.append(
+                f"ecu: reaction latency (last radar/V2X frame -> first active {ecu.request}) "
+                f"over {ecu.activations} activation(s), {direct} within the input's ECU cycle: "
+                f"p50 {_ms(ecu.latency_p50_s)} ms, p99 {_ms(ecu.latency_p99_s)} ms, "
+                f"max {_ms(ecu.latency_max_s)} ms"
+            )
+        else:
+            lines.append(f"ecu: no activation ({ecu.request} never went from 0 to active)")
     return "\n".join(lines)
 
 
@@ -443,8 +614,14 @@ def stats_json(stats: TraceStats) -> dict[str, Any]:
         row = asdict(m)
         del row["timestamps"]
         messages.append(row)
-    total = {k: v for k, v in asdict(stats).items() if k != "messages"}
-    return {"messages": messages, "total": total}
+    total = {k: v for k, v in asdict(stats).items() if k not in ("messages", "ecu")}
+    out: dict[str, Any] = {"messages": messages, "total": total}
+    if stats.ecu is not None:
+        ecu = asdict(stats.ecu)
+        ecu["reactions"] = [{**asdict(r), "latency_s": r.latency_s} for r in stats.ecu.reactions]
+        ecu["activations"] = stats.ecu.activations
+        out["ecu"] = ecu
+    return out
 
 
 # --- command line ----------------------------------------------------------------------------
@@ -474,9 +651,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
     st = tsub.add_parser(
         "stats",
-        help="per-message counts, periods, jitter, E2E errors and bus load",
+        help="per-message counts, periods, jitter, E2E errors, bus load, ECU reaction",
         description="Per message: count, mean period, jitter against the DBC cycle time, "
-        "counter gaps and checksum errors; total bus load with worst-case bit stuffing.",
+        "p99 period, share of periods within 5 % of the cycle time, counter gaps and checksum "
+        "errors; total bus load with worst-case bit stuffing; when the trace has them, the "
+        "AEB_BrakeRequest period, the ECU's reaction latency (the radar/V2X frame after which "
+        "BrakeRequestActive goes 1 -> that request frame) and its input-to-output latency.",
     )
     st.add_argument("path", type=Path, metavar="PATH")
     st.add_argument("--dbc", type=Path, nargs="+", default=list(DEFAULT_DBCS))

@@ -28,7 +28,7 @@ import numpy as np
 
 from dbc.codec import Codec
 from dbc.secoc import AuthTarget, SecOcSender, load_key
-from ecu_emulator.logic.enums import RadarSensor
+from ecu_emulator.logic.enums import AebState, FaultFlag, RadarSensor
 from hil_runner.clock import PLANT_STEP_S, MonotonicClock
 from plant import driver as drv
 from plant import sensors, vehicle
@@ -54,6 +54,7 @@ WHEELS = ("FL", "FR", "RL", "RR")
 STOP_SPEED_MPS = 0.05
 HIL_NODE_ECU = 1  # HIL_TickDone.NodeId "Ecu"
 TARGET_VEHICLE_ID = 1
+RADAR_BY_NAME = {"front": RadarSensor.FRONT, "left": RadarSensor.LEFT, "right": RadarSensor.RIGHT}
 EVENT_FRAMES = frozenset({"V2X_RemotePos", "V2X_RemoteMotion", "V2X_Auth"})
 
 
@@ -78,6 +79,10 @@ class PlantConfig:
     building_corner_x_m: float | None = None
     building_corner_y_m: float | None = None
     v2x_key: bytes | None = dataclass_field(default=None, repr=False)  # SecOC key of the gateway
+    variant: str = "collision"  # see TARGET_VARIANTS
+    offset_s: float = 1.5
+    gnss_outage_s: float | None = None
+    radar_dropout: str | None = None  # "front" | "left" | "right"
 
     def __post_init__(self) -> None:
         if not 0.0 < self.mu <= 1.5:
@@ -104,6 +109,10 @@ class PlantConfig:
             gnss_mode=scenario.gnss_mode,
             max_duration_s=scenario.max_duration_s,
             v2x_key=v2x_key,
+            variant=scenario.variant,
+            offset_s=scenario.offset_s,
+            gnss_outage_s=scenario.gnss_outage_s,
+            radar_dropout=scenario.radar_dropout,
         )
 
 
@@ -131,7 +140,10 @@ class PlantNode:
             **world_kwargs,
         )
         self.world = self.scenario.intersection
-        self.ego_start, self.target_start = initial_poses(self.scenario)
+        self.ego_start, target_nominal = initial_poses(self.scenario)
+        self.target_start, self._target_heading = _target_variant(
+            target_nominal, config, self.scenario
+        )
         if self.ego_start.heading_rad != 0.0 or self.ego_start.y_m != 0.0:
             raise ValueError("the ego road must run along +x through the origin")
         # positions as floats; Pose objects are built only when a sensor or check needs them
@@ -149,10 +161,16 @@ class PlantNode:
             self.driver_params, throttle=vehicle.equilibrium_throttle(config.ego_speed_mps, vp)
         )
         th = self.target_start.heading_rad
+        self.target_speed_mps = config.target_speed_mps
         self.target_velocity = (
             config.target_speed_mps * math.cos(th),
             config.target_speed_mps * math.sin(th),
         )
+        # "stops": the target brakes uniformly from the start to stand 3 m before the ego lane
+        self._target_decel_mps2 = 0.0
+        if config.variant == "stops":
+            gap = _distance_to_stop_m(self.target_start, self.scenario)
+            self._target_decel_mps2 = config.target_speed_mps**2 / (2.0 * gap)
         streams = np.random.SeedSequence(config.seed).spawn(8)
         self.rng = {
             name: np.random.default_rng(s)
@@ -208,6 +226,8 @@ class PlantNode:
         self.first_stage: int | None = None
         self.last_trigger = 0
         self.rejected_commands = 0
+        self.ecu_fault_flags_seen = 0
+        self.ecu_states_seen: set[int] = set()
 
         self.k = 0
         self.end_reason: str | None = None
@@ -274,8 +294,10 @@ class PlantNode:
             self.cmd_rx_s = self.now_s
             if self.cmd_active and self.first_stage is None:
                 self.first_stage = int(sig["AebStage"])
+            self.ecu_states_seen.add(int(sig["AebState"]))
         elif frame.name == "AEB_Status" and frame.fresh:
             self.last_trigger = int(frame.signals["AebTrigger"])
+            self.ecu_fault_flags_seen |= int(frame.signals["FaultFlags"])
             if self.cmd_active and self.first_trigger is None and self.last_trigger:
                 self.first_trigger = self.last_trigger
 
@@ -315,8 +337,18 @@ class PlantNode:
         self.outputs = out
         self._pedal_applied = pedal
         self._throttle = d_out.throttle
-        self._target_x += self.target_velocity[0] * dt
-        self._target_y += self.target_velocity[1] * dt
+        if self._target_decel_mps2:
+            v_new = max(0.0, self.target_speed_mps - self._target_decel_mps2 * dt)
+            scale = 0.5 * (self.target_speed_mps + v_new) / max(self.target_speed_mps, 1e-9)
+            self.target_speed_mps = v_new
+            th = self.target_start.heading_rad
+            vx, vy = self.target_velocity
+            self.target_velocity = (v_new * math.cos(th), v_new * math.sin(th))
+            self._target_x += vx * scale * dt
+            self._target_y += vy * scale * dt
+        else:
+            self._target_x += self.target_velocity[0] * dt
+            self._target_y += self.target_velocity[1] * dt
         self.k += 1
         self._record()
         self._check_end()
@@ -334,6 +366,10 @@ class PlantNode:
         aeb_engaged = self.cmd_active or (self._cmd_was_fresh and self.cmd_pedal > 0.0)
         if near and collided(*self._poses()):
             self.end_reason = "collision"
+        elif self.config.variant != "collision":
+            # nuisance cases: no course to clear; watch until everything has played out
+            if self.now_s >= self.scenario.lead_time_s + NUISANCE_EXTRA_S:
+                self.end_reason = "scenario-end"
         elif stopped and (self._front_distances()[1] > 0.0 or target_cleared(*self._poses())):
             self.end_reason = "ego-stopped"
         elif self.k % 10 == 0 and not aeb_engaged and target_cleared(*self._poses()):
@@ -357,7 +393,7 @@ class PlantNode:
         t["target_x_m"].append(self._target_x)
         t["target_y_m"].append(self._target_y)
         t["target_heading_rad"].append(self.target_start.heading_rad)
-        t["target_speed_mps"].append(self.config.target_speed_mps)
+        t["target_speed_mps"].append(self.target_speed_mps)
         t["ego_front_to_conflict_m"].append(to_conflict)
         t["ego_front_to_path_m"].append(to_path)
         t["brake_request_active"].append(float(self.cmd_active))
@@ -386,6 +422,8 @@ class PlantNode:
             "first_stage": self.first_stage,
             "brake_command_timeouts": self.command_timeouts,
             "brake_command_rejected": self.rejected_commands,
+            "ecu_fault_flags": [f.name.lower() for f in FaultFlag if self.ecu_fault_flags_seen & f],
+            "ecu_states": [AebState(s).name.lower() for s in sorted(self.ecu_states_seen)],
         }
 
     def save_truth(self, path: Path) -> None:
@@ -411,6 +449,8 @@ class PlantNode:
         if k % self._schedule_gcd == 0:
             for name, period in self.schedule:
                 if k % period == 0:
+                    if self._silenced(name, now):
+                        continue
                     msg = self._send(name, self._signals(name))
                     if name == "V2X_FrictionMap":
                         self._authenticate(AuthTarget.FRICTION_MAP, msg)
@@ -434,6 +474,16 @@ class PlantNode:
                 },
             )
             self._authenticate(AuthTarget.REMOTE_VEHICLE, pos, motion)
+
+    def _silenced(self, name: str, now_s: float) -> bool:
+        """Injected faults: a radar that sends nothing, a GNSS outage."""
+        cfg = self.config
+        if cfg.radar_dropout is not None and name.startswith(
+            RADAR_PREFIX[RADAR_BY_NAME[cfg.radar_dropout]]
+        ):
+            return True
+        outage = cfg.gnss_outage_s is not None and now_s >= cfg.gnss_outage_s
+        return outage and name.startswith("GNSS_")
 
     def _signals(self, name: str) -> dict[str, Any]:
         builder = _BUILDERS.get(name)
@@ -523,6 +573,8 @@ class PlantNode:
             dt,
             self.rng["gnss_target"],
         )
+        if self.config.gnss_outage_s is not None and now >= self.config.gnss_outage_s:
+            return  # an outage of the area (urban canyon): no fix, no V2V position either
         self.link = sensors.link_send(
             self.link,
             now,
@@ -609,6 +661,67 @@ class PlantNode:
         rear = 0.5 * vp.mass_kg * vp.gravity_mps2 * vp.cg_to_front_axle_m / vp.wheelbase_m
         return (front, front, rear, rear)
 
+
+def _target_variant(
+    nominal: Pose, config: PlantConfig, scenario: ScenarioParams
+) -> tuple[Pose, float]:
+    """The target's start pose for the scenario variant (nuisance cases leave the course).
+
+    - collision: the nominal centre-of-side collision course;
+    - ahead / behind: the same path, clearing the conflict zone ``offset_s`` (post-encroachment
+      time) before the ego enters it / entering it ``offset_s`` after the ego has left it;
+    - parallel: oncoming on the ego road's other lane (3.5 m to the left), passing side by side;
+    - stops: the nominal start, braking uniformly to stand 3 m before the ego's lane;
+    - away: on the crossing road beyond the conflict point, driving away from it.
+    """
+    th = nominal.heading_rad
+    v = config.target_speed_mps
+    ux, uy = math.cos(th), math.sin(th)
+    variant = config.variant
+    if variant in ("collision", "stops"):
+        return nominal, th
+    if variant in ("ahead", "behind"):
+        # post-encroachment time (PET) = offset_s: "ahead", the target's rear leaves the ego's
+        # lane offset_s before the ego's front enters the target's path; "behind", its front
+        # enters the ego's lane offset_s after the ego's rear has left the target's path
+        target_in_lane_s = (0.5 * scenario.ego_width_m + 0.5 * nominal.length_m) / v
+        ego_in_path_s = (scenario.ego_length_m + scenario.target_width_m) / scenario.ego_speed_mps
+        if variant == "ahead":
+            lead_s = config.offset_s + target_in_lane_s
+        else:
+            lead_s = -(config.offset_s + ego_in_path_s + target_in_lane_s)
+        shift = v * lead_s
+        return replace(nominal, x_m=nominal.x_m + shift * ux, y_m=nominal.y_m + shift * uy), th
+    if variant == "parallel":
+        x0 = scenario.ego_speed_mps * DEFAULT_MEET_S + v * DEFAULT_MEET_S
+        return replace(nominal, x_m=x0, y_m=LANE_WIDTH_M, heading_rad=math.pi), math.pi
+    if variant == "away":
+        back = th + math.pi  # from the conflict point outwards, on the target's side
+        start = 0.5 * scenario.ego_width_m + nominal.length_m
+        return (
+            replace(
+                nominal,
+                x_m=start * math.cos(back),
+                y_m=start * math.sin(back),
+                heading_rad=back,
+            ),
+            back,
+        )
+    raise ValueError(f"variant: unknown {variant!r}")
+
+
+def _distance_to_stop_m(target: Pose, scenario: ScenarioParams) -> float:
+    """Along the target's path, from its centre to where it stands 3 m before the ego lane."""
+    th = target.heading_rad
+    # the ego lane's near edge (y = -W_lane/2) along the target path, front 3 m short of it
+    along = -(target.x_m * math.cos(th) + target.y_m * math.sin(th))
+    edge = 0.5 * LANE_WIDTH_M / math.sin(th)
+    return max(1.0, along - edge - 3.0 - 0.5 * target.length_m)
+
+
+LANE_WIDTH_M = 3.5
+NUISANCE_EXTRA_S = 3.0  # nuisance runs last the lead time plus this
+DEFAULT_MEET_S = 5.0  # parallel: the two meet side by side after about this long
 
 TRUTH_KEYS = (
     "t_s",

@@ -1,0 +1,74 @@
+"""Reliability: no braking in nuisance scenarios, faults reported, dead processes detected."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+from hil_runner.scenario import Scenario
+from hil_runner.sweep import FAULTS, grid_scenarios, sweep
+
+pytestmark = pytest.mark.slow
+
+
+def test_nuisance_grid_never_activates_any_system() -> None:
+    scenarios = grid_scenarios(
+        "nuisance", systems=["radar", "type-a", "type-b"], fields=["open"], mus=[0.85]
+    )
+    assert len(scenarios) == 3 * 5 * 9  # open field: the radars see everything
+    runs = sweep(scenarios, jobs=2)
+    assert not [r for r in runs if "error" in r]
+    activated = [
+        (r["system"], r["variant"], r["ego_kph"], r["target_kph"])
+        for r in runs
+        if r["aeb_activated"]
+    ]
+    assert activated == []
+    assert not any(r["collision"] for r in runs)
+
+
+def test_fault_table_reports_what_the_ecu_saw() -> None:
+    scenarios = grid_scenarios("faults", systems=["type-a"], fields=["obstructed"], mus=[0.85])
+    assert [s.label for s in scenarios] == [label for label, _ in FAULTS]
+    runs = {r["label"]: r for r in sweep(scenarios, jobs=2)}
+    assert not [r for r in runs.values() if "error" in r]
+    assert "gnss" in runs["GNSS outage from 1 s"]["ecu_fault_flags"]
+    assert "radar" in runs["right radar drops out"]["ecu_fault_flags"]
+    assert "radar" in runs["front radar drops out"]["ecu_fault_flags"]
+    assert runs["5G loss 0 %"]["ecu_fault_flags"] == []
+    # the connected logic needs V2X: losing GNSS falls back to the radar alone
+    assert runs["GNSS outage from 1 s"]["first_trigger"] in (None, 1)
+    assert runs["5G latency 10 ms"]["first_trigger"] == 3  # braking distance (Type A)
+    assert all(r["aeb_activated"] for r in runs.values())
+
+
+@pytest.mark.parametrize("node", ["ecu", "plant"])
+def test_a_killed_process_ends_the_run_within_a_second(node: str) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil_runner.cli", "run", "--kill", f"{node}@1.5"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 1
+    name = "ECU" if node == "ecu" else "plant"
+    assert proc.stderr.startswith(f"error: {name} process exited with status -9"), proc.stderr
+    detected = re.search(r"detected ([\d.]+) s later", proc.stderr)
+    assert detected and float(detected.group(1)) < 1.0
+    orphans = subprocess.run(
+        ["pgrep", "-f", "plant.node|ecu_emulator.node"], capture_output=True, text=True
+    )
+    assert orphans.stdout.strip() == ""
+
+
+def test_kill_needs_separate_processes() -> None:
+    from hil_runner.errors import HilError
+    from hil_runner.sim import run
+
+    with pytest.raises(HilError, match="--kill needs"):
+        run(Scenario(mode="inprocess"), kill="ecu@1")
+    with pytest.raises(HilError, match="NODE@SECONDS"):
+        run(Scenario(mode="lockstep"), kill="gateway@x")
