@@ -6,12 +6,12 @@ import pytest
 
 pytestmark = pytest.mark.slow
 
-README_EXAMPLE = '''
+README_EXAMPLE = """
 def test_blind_intersection(run_scenario):
     result = run_scenario(system="radar", field="open", ego_kph=30, target_kph=30)
     assert not result["collision"]
     assert result["brake_start_distance_m"] > 5
-'''
+"""
 
 
 def test_readme_example_passes_with_the_builtin_ecu(pytester: pytest.Pytester) -> None:
@@ -30,11 +30,11 @@ def test_readme_example_with_a_dut_command(pytester: pytest.Pytester) -> None:
 
 def test_a_failing_ecu_fails_the_users_test(pytester: pytest.Pytester) -> None:
     pytester.makepyfile(
-        test_user='''
+        test_user="""
 def test_brakes(run_scenario):
     result = run_scenario(system="none", field="open", ego_kph=30, target_kph=30)
     assert not result["collision"], result["impact_speed_kph"]
-'''
+"""
     )
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--hil-mode", "inprocess")
     result.assert_outcomes(failed=1)
