@@ -21,7 +21,10 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.vcan
+# Python under QEMU's software emulation starts slowly (seconds per import, more when the host
+# is busy): generous start timeouts and test timeouts, no timing assertions beyond "no hang"
+pytestmark = [pytest.mark.vcan, pytest.mark.timeout(1200)]
+START = ["--start-timeout", "300"]
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "examples" / "firmware_c" / "build" / "aeb_fw"
@@ -143,7 +146,7 @@ def test_c_firmware_avoids_the_collision_in_realtime(tmp_path: Path) -> None:
         "--target-kph",
         "30",
         "--start-timeout",
-        "120",
+        "300",
         "--json",
         str(result),
         "--trace",
@@ -187,7 +190,7 @@ def test_firmware_killed_mid_run_is_reported_without_a_hang() -> None:
             "--target-kph",
             "20",
             "--start-timeout",
-            "120",
+            "300",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -196,7 +199,7 @@ def test_firmware_killed_mid_run_is_reported_without_a_hang() -> None:
     )
     try:
         # wait until the plant is stepping (its process exists and the firmware answers)
-        deadline = time.monotonic() + 180
+        deadline = time.monotonic() + 400
         while subprocess.run(["pgrep", "-f", "plant.node"], capture_output=True).returncode:
             assert time.monotonic() < deadline, "the plant never started"
             time.sleep(0.2)
