@@ -403,22 +403,28 @@ def vehicle_messages() -> list[Msg]:
             ),
             ("AEB_ECU",),
         ),
-        Msg(
-            "V2X_Auth",
-            0x182,
-            "V2X_GW",
-            100,
-            "SecOC-style authenticator sent right after the frames of one V2X message "
-            "(V2X_RemotePos + V2X_RemoteMotion, or V2X_FrictionMap): truncated freshness value "
-            "and truncated HMAC-SHA256 over the data ID, those payloads and the full freshness "
-            "(see dbc/secoc.py). The ECU uses V2X data only once its authenticator verifies.",
-            (
-                Sig("AuthTarget", 0, 4, choices=AUTH_TARGET, comment="Authenticated message"),
-                Sig("Freshness", 8, 24, comment="Low 24 bits of the freshness counter"),
-                Sig("Mac", 32, 32, comment="HMAC-SHA256 truncated to 32 bits"),
-            ),
-            ("AEB_ECU",),
-            e2e=False,
+        *(
+            Msg(
+                name,
+                fid,
+                "V2X_GW",
+                100,
+                f"SecOC-style authenticator of {covers}, sent right after it: truncated "
+                "freshness value and truncated HMAC-SHA256 over the data ID (AuthTarget), those "
+                "payloads and the full freshness (see dbc/secoc.py). The ECU uses the V2X data "
+                "only once its authenticator verifies.",
+                (
+                    Sig("AuthTarget", 0, 4, choices=AUTH_TARGET, comment="Data ID"),
+                    Sig("Freshness", 8, 24, comment="Low 24 bits of the freshness counter"),
+                    Sig("Mac", 32, 32, comment="HMAC-SHA256 truncated to 32 bits"),
+                ),
+                ("AEB_ECU",),
+                e2e=False,
+            )
+            for name, fid, covers in (
+                ("V2X_RemoteAuth", 0x182, "V2X_RemotePos + V2X_RemoteMotion"),
+                ("V2X_MapAuth", 0x189, "V2X_FrictionMap"),
+            )
         ),
         Msg(
             "V2X_FrictionMap",

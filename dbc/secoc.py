@@ -1,7 +1,8 @@
 """Message authentication of the V2X gateway frames, in the spirit of AUTOSAR SecOC.
 
-The 5G gateway follows the frames of one V2X message (``V2X_RemotePos`` + ``V2X_RemoteMotion``,
-or ``V2X_FrictionMap``) with a ``V2X_Auth`` frame carrying:
+The 5G gateway follows the frames of one V2X message with its authenticator frame
+(``V2X_RemotePos`` + ``V2X_RemoteMotion`` with ``V2X_RemoteAuth``, ``V2X_FrictionMap`` with
+``V2X_MapAuth``), carrying:
 
 - ``Freshness``: the low 24 bits of a 64-bit freshness counter of the gateway (+1 per
   authenticated message);
@@ -29,11 +30,12 @@ from pathlib import Path
 KEY_ENV = "AEB_HIL_V2X_KEY"
 FRESHNESS_BITS = 24
 MAC_BITS = 32
+AUTH_FRAME = {1: "V2X_RemoteAuth", 2: "V2X_MapAuth"}  # AuthTarget -> its authenticator message
 _FV_MASK = (1 << FRESHNESS_BITS) - 1
 
 
 class AuthTarget(IntEnum):
-    """What a V2X_Auth frame authenticates (``VAL_`` of ``V2X_Auth.AuthTarget``)."""
+    """What an authenticator frame covers (``VAL_`` of ``V2X_*Auth.AuthTarget``): its data ID."""
 
     REMOTE_VEHICLE = 1
     FRICTION_MAP = 2
@@ -45,7 +47,7 @@ class AuthStatus(Enum):
     REPLAYED = "replayed"  # freshness not newer than the last accepted one
     TOO_NEW = "freshness-out-of-window"
     NO_KEY = "no-key"
-    NOTHING_TO_AUTHENTICATE = "no-payload"  # an auth frame without the frames it covers
+    NOTHING_TO_AUTHENTICATE = "no-payload"  # an authenticator without the frames it covers
 
 
 def load_key(key_file: str | Path | None = None) -> bytes | None:
@@ -85,7 +87,7 @@ class SecOcSender:
         self.freshness = 0
 
     def authenticate(self, target: AuthTarget, payloads: bytes) -> dict[str, int]:
-        """Signals of the V2X_Auth frame for ``payloads`` (concatenated frame data)."""
+        """Signals of the authenticator frame for ``payloads`` (concatenated frame data)."""
         self.freshness += 1
         return {
             "AuthTarget": int(target),

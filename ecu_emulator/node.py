@@ -26,7 +26,7 @@ from typing import Any
 import can
 
 from dbc.codec import Codec, E2EStatus
-from dbc.secoc import AuthStatus, AuthTarget, SecOcReceiver, load_key
+from dbc.secoc import AUTH_FRAME, AuthStatus, AuthTarget, SecOcReceiver, load_key
 from ecu_emulator.friction import FrictionEstimate, FrictionEstimator, FrictionMeasurement
 from ecu_emulator.logic import ecu as logic
 from ecu_emulator.logic.enums import ActiveSystem, FaultFlag, RadarSensor
@@ -86,7 +86,7 @@ class EcuNode:
         self.estimator = estimator or FrictionEstimator()
         self.state = logic.initial_state(params)
         self.latest: dict[str, _Latest] = {}
-        # V2X frames wait here until their V2X_Auth frame verifies (SecOC-style)
+        # V2X frames wait here until their authenticator frame verifies (SecOC-style)
         self.secoc = SecOcReceiver(v2x_key)
         self._v2x_pending: dict[str, tuple[bytes, _Latest]] = {}
         self.rejected: Counter[str] = Counter()
@@ -132,13 +132,14 @@ class EcuNode:
         if frame.name in V2X_AUTHENTICATED:
             self._v2x_pending[frame.name] = (bytes(msg.data), _Latest(frame.signals, now_s))
             return
-        if frame.name == "V2X_Auth":
+        if frame.name in AUTH_FRAME.values():
             self._on_auth(frame.signals)
             return
         self.latest[frame.name] = _Latest(frame.signals, now_s)
 
     def _on_auth(self, signals: Mapping[str, Any]) -> None:
-        """Promote the pending V2X frames an authenticator covers, if it verifies."""
+        """Promote the pending V2X frames an authenticator covers, if it verifies (the data ID
+        in the frame, not the frame's name, says what it covers: it is inside the MAC)."""
         try:
             target = AuthTarget(int(signals["AuthTarget"]))
         except ValueError:

@@ -27,7 +27,7 @@ import can
 import numpy as np
 
 from dbc.codec import Codec
-from dbc.secoc import AuthTarget, SecOcSender, load_key
+from dbc.secoc import AUTH_FRAME, AuthTarget, SecOcSender, load_key
 from ecu_emulator.logic.enums import AebState, FaultFlag, RadarSensor
 from hil_runner.clock import PLANT_STEP_S, MonotonicClock
 from plant import driver as drv
@@ -55,7 +55,7 @@ STOP_SPEED_MPS = 0.05
 HIL_NODE_ECU = 1  # HIL_TickDone.NodeId "Ecu"
 TARGET_VEHICLE_ID = 1
 RADAR_BY_NAME = {"front": RadarSensor.FRONT, "left": RadarSensor.LEFT, "right": RadarSensor.RIGHT}
-EVENT_FRAMES = frozenset({"V2X_RemotePos", "V2X_RemoteMotion", "V2X_Auth"})
+EVENT_FRAMES = frozenset({"V2X_RemotePos", "V2X_RemoteMotion", *AUTH_FRAME.values()})
 
 
 @dataclass(frozen=True, slots=True)
@@ -441,7 +441,7 @@ class PlantNode:
     def _authenticate(self, target: AuthTarget, *frames: can.Message) -> None:
         if self.secoc is not None:
             payloads = b"".join(bytes(f.data) for f in frames)
-            self._send("V2X_Auth", self.secoc.authenticate(target, payloads))
+            self._send(AUTH_FRAME[target], self.secoc.authenticate(target, payloads))
 
     def _publish(self) -> None:
         k = self.k

@@ -93,10 +93,12 @@ def drive(buses, attack: str) -> tuple[EcuNode, int, int]:
                 real = SecOcSender(KEY)
                 real.freshness = k // 100
                 auth_v = codec.encode(
-                    "V2X_Auth", real.authenticate(AuthTarget.REMOTE_VEHICLE, pos.data + motion.data)
+                    "V2X_RemoteAuth",
+                    real.authenticate(AuthTarget.REMOTE_VEHICLE, pos.data + motion.data),
                 )
                 auth_m = codec.encode(
-                    "V2X_Auth", real.authenticate(AuthTarget.FRICTION_MAP, bytes(fmap.data))
+                    "V2X_MapAuth",
+                    real.authenticate(AuthTarget.FRICTION_MAP, bytes(fmap.data)),
                 )
                 captured.append((pos, motion, auth_v, fmap, auth_m))
                 frames += list(captured[0]) if len(captured) > 5 else list(captured[-1])
@@ -107,9 +109,9 @@ def drive(buses, attack: str) -> tuple[EcuNode, int, int]:
                 frames += [
                     pos,
                     motion,
-                    codec.encode("V2X_Auth", auth_v),
+                    codec.encode("V2X_RemoteAuth", auth_v),
                     fmap,
-                    codec.encode("V2X_Auth", auth_m),
+                    codec.encode("V2X_MapAuth", auth_m),
                 ]
                 sent_auth += 2
             else:
@@ -157,7 +159,7 @@ def test_replayed_v2v_is_rejected(buses) -> None:
                 {"VehicleId": 4, "Speed": 10.0, "Heading": 3 * math.pi / 2, "MsgAge": 10},
             )
             auth = gateway.authenticate(AuthTarget.REMOTE_VEHICLE, pos.data + motion.data)
-            frames = [pos, motion, codec.encode("V2X_Auth", auth)]
+            frames = [pos, motion, codec.encode("V2X_RemoteAuth", auth)]
             captured.append(frames)
         else:
             frames = captured[n % 16]  # same alive counters as message n would carry
