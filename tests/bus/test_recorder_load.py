@@ -1,0 +1,135 @@
+"""Nothing lost at 80 % bus load: a realtime run on the default multi-process transport (the
+broker) with ``cangen``-like background traffic; the trace recorder keeps every frame and the ECU
+keeps sending its brake request.
+
+Background: ``benchmarks/loadgen.py`` at 80 % of 500 kbit/s with worst-case stuffed frame lengths
+(random 11-bit IDs that no DBC uses, random DLC 0..8 and payload: about 4,200 frames/s; 2,963/s
+if every frame had 8 bytes). It reports how many frames it sent and a SHA-256 over them in send
+order; the recorder's file must hold exactly those frames, in that order. The run's own frames
+carry alive counters: no protected message may show a counter gap.
+
+ECU period tolerance: the p99 of the recorded AEB_BrakeRequest intervals must stay below the
+plant's brake-command timeout (``PlantConfig.command_timeout_cycles`` x the DBC cycle time =
+30 ms): past it the plant drops the command and the brake falls back to the driver, so that is
+where a late request starts to change the run. 10 ms +- 5 % is the target on an idle machine
+(``benchmarks/run.py`` reports it); this machine has 2 cores shared by the broker, the plant (which
+spins for its 1 ms steps), the ECU, the generator and this recorder, and the OS may hold a
+runnable process back for a scheduler slice of several milliseconds, so the test asserts the
+functional bound rather than the timing target.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from dbc.codec import Codec
+from hil_runner.scenario import Scenario
+from hil_runner.trace import TraceRecorder, read_trace, stats_codec, trace_stats
+from hil_runner.transport import BrokerProcess, BusConfig, open_bus
+from plant.node import PlantConfig
+
+REPO = Path(__file__).resolve().parents[2]
+LOADGEN = REPO / "benchmarks" / "loadgen.py"
+LOAD = 0.8
+SEED = 7
+
+pytestmark = pytest.mark.slow
+
+sys.path.insert(0, str(LOADGEN.parent))
+from loadgen import frames_digest, free_ids  # noqa: E402
+
+
+@pytest.fixture
+def broker() -> Iterator[BrokerProcess]:
+    with BrokerProcess.start(0) as handle:
+        yield handle
+
+
+def _start_generator(url: str) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            str(LOADGEN),
+            "-i",
+            "remote",
+            "-c",
+            url,
+            "--load",
+            f"{LOAD}",
+            "--seed",
+            f"{SEED}",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    line = proc.stdout.readline().strip()
+    if line != "READY":
+        proc.kill()
+        proc.wait()
+        pytest.fail(f"load generator did not start: {line!r}")
+    return proc
+
+
+def _stop_generator(proc: subprocess.Popen[str]) -> dict[str, object]:
+    assert proc.stdin is not None and proc.stdout is not None
+    proc.stdin.close()
+    out = proc.stdout.read()
+    proc.wait(timeout=30)
+    proc.stdout.close()
+    return dict(json.loads(out.strip().splitlines()[-1]))
+
+
+def test_recorder_keeps_every_frame_at_80_percent_load(
+    broker: BrokerProcess, tmp_path: Path
+) -> None:
+    from hil_runner.sim import run
+
+    trace = tmp_path / "load.log"
+    config = BusConfig({"interface": "remote", "channel": broker.url}, origin="arguments")
+    with open_bus(config) as bus:
+        recorder = TraceRecorder(bus, trace, threaded=True)
+        try:
+            gen = _start_generator(broker.url)
+            try:
+                result = run(
+                    Scenario(system="radar", field="open", mode="realtime"), bus_config=config
+                )
+            finally:
+                sent = _stop_generator(gen)
+        finally:
+            recorder.close()
+    assert result.record.get("end_reason"), result.record
+
+    frames = list(read_trace(trace))
+    assert len(frames) == recorder.count
+    free = {int(i) for i in free_ids()}
+    background = [m for m in frames if not m.is_extended_id and m.arbitration_id in free]
+    # the generator's frames: all of them, the same frames, in send order
+    assert len(background) == sent["sent"]
+    assert frames_digest(background) == sent["digest"]
+    # the generator catches up when it falls behind; a CPU-starved one (this 2-core machine
+    # with other work on it) was measured at 78 %: below 75 % the test would not be at 80 %
+    achieved = float(sent["load"])  # type: ignore[arg-type]
+    assert LOAD - 0.05 <= achieved <= LOAD + 0.01, f"background load {achieved:.1%}, not 80 %"
+
+    # the run's own frames: no alive-counter gap in any protected message
+    stats = trace_stats(iter(frames), stats_codec(Codec().paths))
+    gaps = {m.name: m.counter_gaps for m in stats.messages if m.counter_gaps}
+    assert gaps == {}
+    assert stats.ecu is not None and stats.ecu.requests > 100
+    cycle_s = Codec().cycle_time_s("AEB_BrakeRequest")
+    assert cycle_s is not None
+    timeout_s = PlantConfig().command_timeout_cycles * cycle_s
+    assert stats.ecu.period_p99_s is not None
+    assert stats.ecu.period_p99_s < timeout_s, (
+        f"AEB_BrakeRequest period p99 {stats.ecu.period_p99_s * 1000:.1f} ms >= the plant's "
+        f"command timeout {timeout_s * 1000:.0f} ms"
+    )
