@@ -5,19 +5,18 @@ centrelines) cross, is the origin. The ego drives along +x (heading 0) from nega
 target arrives from the ego's RIGHT: its path passes through the origin with heading equal to
 the crossing angle (default pi/2, i.e. driving along +y from negative y).
 
-Road layout behind the default building corner (read off the paper's obstructed-field
-figure, ``fig:resultsob``, where one grid unit is one lane): right-hand traffic, two lanes of
-3.5 m per road, a 1.75 m pavement, buildings behind the pavement. The ego is in the right lane
-of its road, so its kerb is half a lane (1.75 m) to its right; the target is in the right lane
-of its road, so the oncoming lane of the target's road lies between the ego and the target's
-path. Hence, in our frame, the near-right building corner sits at
+Default building corner (calibrated, tools/calibrate.py and docs/calibration.md): x = -3.0 m,
+y = -2.0 m, i.e. 1.25 m from the edge of the target's lane (x in [-1.75, 1.75]) and 0.25 m
+from the edge of the ego's lane (y in [-1.75, 1.75]): a blind corner of two narrow one-lane
+streets with the wall (building, garden wall, hedge) right behind the ego's kerb. It was found
+by fitting the obstructed-field result map together with the commercial logic's levels; the
+visibility it gives at the paper's speeds is what sets the collision boundary of that map.
 
-    x = -(1.5 * 3.5 + 1.75) = -7.0 m,   y = -(0.5 * 3.5 + 1.75) = -3.5 m.
-
-The paper's sketch gives the same point (obstruction starting 2 lane widths before the target
-lane centre and 1 lane width to the side of the ego lane centre). The brief suggested e.g.
-(-6, -6); both are placeholders to be calibrated against the paper's obstructed-field result
-grid, so the corner is a parameter.
+The paper's sketch (``fig:resultsob``, one grid unit per 3.5 m lane, two lanes per road, a
+1.75 m pavement) would put the corner at x = -(1.5 * 3.5 + 1.75) = -7.0 m,
+y = -(0.5 * 3.5 + 1.75) = -3.5 m. With that corner the target is seen so early that, with any
+levels that keep the open field free of collisions, at most ~119 of the 144 obstructed cells
+match (the whole ego 25-40 km/h block is avoided): the sketch is schematic, not to scale.
 """
 
 from __future__ import annotations
@@ -52,8 +51,9 @@ MAX_CROSSING_ANGLE_RAD = math.radians(150.0)
 
 LANE_WIDTH_M = 3.5  # urban lane width (paper figure: one grid unit per lane)
 PAVEMENT_WIDTH_M = 1.75  # pavement between kerb and building (paper figure: half a lane)
-DEFAULT_BUILDING_CORNER_X_M = -(1.5 * LANE_WIDTH_M + PAVEMENT_WIDTH_M)  # -7.0 m
-DEFAULT_BUILDING_CORNER_Y_M = -(0.5 * LANE_WIDTH_M + PAVEMENT_WIDTH_M)  # -3.5 m
+# Calibrated corner (module docstring): 1.25 m beside the target lane, 0.25 m beside the ego lane.
+DEFAULT_BUILDING_CORNER_X_M = -(0.5 * LANE_WIDTH_M + 1.25)  # -3.0 m
+DEFAULT_BUILDING_CORNER_Y_M = -(0.5 * LANE_WIDTH_M + 0.25)  # -2.0 m
 DEFAULT_BUILDING_EXTENT_M = 2000.0  # "extending far away": beyond every sensor range
 
 _SWEPT_BAND_LENGTH_M = 1.0e5  # length of the rectangle standing for a vehicle's swept path

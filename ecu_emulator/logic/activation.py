@@ -17,8 +17,12 @@ inclusive at 5 km/h and 60 km/h.
 
 About ``v_y,min``: with the paper's 2 m/s a target at 5 km/h (1.39 m/s) can never activate the
 function, yet the paper's open-field result map shows the whole 5 km/h target column avoided.
-A plausible alternative reading is 2 km/h (0.556 m/s, :data:`VY_MIN_KMH_READING_MPS`). The
-default keeps the paper's literal value; the choice is left to calibration.
+A plausible alternative reading is 2 km/h (0.556 m/s, :data:`VY_MIN_KMH_READING_MPS`).
+
+Calibrated default (tools/calibrate.py, docs/calibration.md): the 2 km/h reading. Both of the
+paper's result maps show the 5 km/h column avoided at (almost) every ego speed, which is only
+possible if such a target activates the function; with 2 m/s the whole column collides in both
+maps (24 mismatched cells). The literal value stays available as :data:`VY_MIN_PAPER_MPS`.
 """
 
 from __future__ import annotations
@@ -36,11 +40,12 @@ VY_MIN_KMH_READING_MPS = 2.0 * KMH_TO_MPS
 
 @dataclass(frozen=True, slots=True)
 class ActivationParams:
-    """Thresholds of the activation criteria (all from the paper, section "Current System")."""
+    """Thresholds of the activation criteria (paper, section "Current System"; the unit of the
+    |vy| threshold is calibrated, see the module docstring)."""
 
     path_angle_min_deg: float = 45.0  # paper: 45° < |atan(vy/vx)|
     path_angle_max_deg: float = 135.0  # paper: |atan(vy/vx)| < 135°
-    target_vy_min_mps: float = VY_MIN_PAPER_MPS  # paper: |vy| > 2 m/s (see module docstring)
+    target_vy_min_mps: float = VY_MIN_KMH_READING_MPS  # paper "|vy| > 2", read as 2 km/h (doc)
     ego_speed_min_mps: float = 5.0 * KMH_TO_MPS  # paper: 5 km/h <= v_ego
     ego_speed_max_mps: float = 60.0 * KMH_TO_MPS  # paper: v_ego <= 60 km/h
 

@@ -7,10 +7,12 @@ the requested deceleration depends on the ego speed (figure "Scheme of Commercia
 * ``v_b < v <= v_a``    → Level A for 300 ms, then Level B,
 * ``v_a < v <= v_max``  → Level A.
 
-The paper withholds the levels and ``v_a``, ``v_b``; the defaults below are read from the scheme
-figure's proportions (axis 0 … v_max = 60 km/h at x = -5 … 5.5: v_b at -1.5 → ~20 km/h, v_a at 2
-→ ~40 km/h; bar heights above the axis C : B : A = 3 : 2.5 : 1.5, scaled so that B = 8.3 m/s²,
-the maximum deceleration the paper reports at μ = 0.85 → C = 10.0, A = 5.0 m/s²).
+The paper withholds the levels and ``v_a``, ``v_b``. ``v_b`` = 20 km/h and ``v_a`` = 40 km/h are
+read from the scheme figure's proportions (axis 0 … v_max = 60 km/h at x = -5 … 5.5: v_b at -1.5,
+v_a at 2); the levels are calibrated against the paper's result maps (tools/calibrate.py,
+docs/calibration.md): Level A = 3.5, Level B = 8.0, Level C = 10.0 m/s² (the figure's order
+A < B < C; Level A is bounded below by the open-field map, ego 60 km/h with a 10-20 km/h
+target, and above by the obstructed map; B and C by the obstructed rows 25-40 and 5-20 km/h).
 
 Design choices (documented deviations / additions to the paper):
 
@@ -53,11 +55,11 @@ class RadarAebParams:
     speed_b_mps: float = 20.0 * KMH_TO_MPS  # v_b, read from the scheme figure
     speed_a_mps: float = 40.0 * KMH_TO_MPS  # v_a, read from the scheme figure
     speed_max_mps: float = 60.0 * KMH_TO_MPS  # v_max = upper activation speed (paper)
-    level_a_mps2: float = 5.0  # figure proportions (1.5/2.5 x 8.3)
-    level_b_mps2: float = 8.3  # paper: max deceleration reached at mu = 0.85
-    level_c_mps2: float = 10.0  # figure proportions (3/2.5 x 8.3)
+    level_a_mps2: float = 3.5  # calibrated to the paper's result maps (docs/calibration.md)
+    level_b_mps2: float = 8.0  # calibrated (obstructed rows 25-40 km/h)
+    level_c_mps2: float = 10.0  # calibrated (obstructed rows 5-20 km/h; ~1 g, above mu g)
     stage_a_time_s: float = 0.3  # paper: Level A for 300 ms in stage B
-    stage_from_start_speed: bool = True  # stage chosen from speed at brake start
+    stage_from_start_speed: bool = False  # stage from the current speed (calibrated reading)
     standstill_speed_mps: float = 0.2  # assumption: "complete stop" threshold
     hold_time_s: float = 2.0  # assumption: standstill hold duration
     hold_pedal_cmd: float = 0.3  # assumption: ~3.6 m/s² of brake capacity at standstill

@@ -63,11 +63,15 @@ class TtcParams:
     """Parameters of the TTC block.
 
     ``δ(v)`` is a piecewise-linear table over ego speed, clamped at its ends. The paper tuned δ
-    as a function of speed against its partner's reference maps but does not publish it. The
-    initial table is a geometric estimate: two orthogonal cars (4.4 m x 1.8 m) overlap in the
-    conflict zone while ``|ΔTTR| < (L_ego + W_target) / v ≈ 6.2 m / v``; plus ~0.2 s for sensor
-    and actuation spread, clipped to [0.5, 1.0] s: 1.0 s up to 20 km/h, 0.75 s at 40 km/h,
-    0.55 s at 60 km/h. To be calibrated by the lead.
+    as a function of speed against its partner's reference maps but does not publish it.
+    Calibrated (tools/calibrate.py, docs/calibration.md): 1.8 s at every ego speed. The maps
+    only bound δ from below: on the paper's collision course the radar reports the target's
+    front corner, which reaches the ego path ``(L_t/2)/v_t`` before the ego does, so
+    ``ΔTTR = 2.175 m / v_t`` = 1.57 s for a 5 km/h target, and that column is avoided at every
+    ego speed in the open field; δ must exceed 1.57 s (plus radar velocity noise, ~0.1 s) at
+    every ego speed, and nothing in the maps asks for a speed dependence. A larger δ only adds
+    braking for targets that pass well ahead of or behind the ego, which the maps do not test;
+    2.0 s is the smallest round value with a 0.4 s margin over the bound.
     """
 
     delta_speed_points_mps: tuple[float, ...] = (
@@ -76,7 +80,7 @@ class TtcParams:
         40.0 * KMH_TO_MPS,
         60.0 * KMH_TO_MPS,
     )
-    delta_values_s: tuple[float, ...] = (1.0, 1.0, 0.75, 0.55)
+    delta_values_s: tuple[float, ...] = (1.8, 1.8, 1.8, 1.8)
     #: |sin| of the angle between the two paths below which they count as parallel.
     parallel_sin_tol: float = 1e-6
     #: A vehicle slower than this never reaches the crossing point (no TTR, no TTC).

@@ -19,8 +19,17 @@ Our integration (documented additions):
   delayed command), trapezoidal speed/position update, the stop instant interpolated inside the
   last step.
 
-Trigger: ``braking_distance + margin >= distance from the ego front to the collision point``,
-with ``margin`` = 2 m (assumption). Only a V2X conflict (eq. 5.11 satisfied, activation criteria
+Trigger: ``k·braking_distance + margin >= distance from the ego front to the collision point``
+(calibrated, tools/calibrate.py and docs/calibration.md): a safety factor ``k`` = 1.1 on the
+braking distance (covers the error of the friction value and of the actuator model, growing
+with the distance) plus a fixed ``margin`` = 0.5 m (the RTK position error bound).
+Fitted to the paper's two Type A brake starts at 60/60 km/h in the obstructed field, 34 m at
+μ = 0.85 and 44 m at μ = 0.4: the calibrated stepped scheme gives braking distances of 32.4 m
+and 39.9 m (ratio 1.23; paper 1.29), ``k·BD + margin`` = 36.2 m and 44.4 m, and in the closed
+loop braking starts ~1 m later (the ego position comes from the 10 Hz GNSS fix, the V2X state
+is 10 ms old). A plain additive margin cannot fit both (the paper's brake starts differ by
+10 m, the braking distances by 7.5 m).
+Only a V2X conflict (eq. 5.11 satisfied, activation criteria
 met) has a collision point, so a vehicle that passes more than δ before/after the ego never
 triggers. Either trigger (V2X TTC < 1.5 s or braking distance) starts the staged braking.
 """
@@ -49,7 +58,8 @@ GRAVITY_MPS2 = 9.81
 class TypeAParams:
     """Type A parameters (the staged levels themselves come from :class:`RadarAebParams`)."""
 
-    margin_m: float = 2.0  # assumption: braking distance + margin >= distance to conflict point
+    margin_m: float = 0.5  # calibrated with safety_factor (module docstring): RTK error bound
+    safety_factor: float = 1.1  # calibrated: k in k*BD + margin >= distance to conflict point
     actuator_dead_time_s: float = 0.04  # plant brake hydraulics: ~40 ms dead time
     actuator_time_constant_s: float = 0.08  # plant brake hydraulics: 60-100 ms, middle value
     integration_step_s: float = 0.005  # numerical integration step
@@ -62,6 +72,8 @@ class TypeAParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0")
+        if not (math.isfinite(self.safety_factor) and self.safety_factor >= 1.0):
+            raise ValueError("safety_factor must be finite and >= 1")
         for name in ("integration_step_s", "max_integration_time_s", "mu_default", "gravity_mps2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -138,10 +150,10 @@ def braking_distance_upper_bound_m(
 def braking_distance_triggered(
     braking_distance: float, distance_to_conflict_m: float, params: TypeAParams
 ) -> bool:
-    """Type A braking-distance trigger: BD + margin >= distance from ego front to conflict."""
+    """Type A braking-distance trigger: k·BD + margin >= distance from ego front to conflict."""
     if not math.isfinite(distance_to_conflict_m):
         return False
-    return braking_distance + params.margin_m >= distance_to_conflict_m
+    return params.safety_factor * braking_distance + params.margin_m >= distance_to_conflict_m
 
 
 def type_a_inputs(

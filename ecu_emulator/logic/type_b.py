@@ -18,23 +18,49 @@ one ``exp`` in the request is guarded. No solution → ``None``, never an except
 Design choices (documented):
 
 * ``d`` = distance from the ego front to the conflict (crossing) point − ``stop_margin_m``
-  (3 m ≈ half a target width 0.9 m + 2 m buffer). The conflict point is latched in the global
-  frame at the trigger (updated while the same vehicle still yields a conflict), so the stop
+  (calibrated, docs/calibration.md: 8 m, so that Type B stops further from the intersection
+  than Type A, as in the paper at μ = 0.4; Type A's ``k·BD + margin`` trigger leaves it ~5 m
+  before the conflict point there. 8 m ≈ a car length + the target's half width + 2.75 m).
+  The conflict point is latched in the global frame at the trigger (updated while the same
+  vehicle still yields a conflict), so the stop
   target survives losing the TTC during braking.
 * ``a_current`` at the trigger is the measured deceleration (IMU, 0 if unavailable); during
   braking it is the last requested deceleration (the profile's own current value: the measured
   value lags the request by the actuator delay and would make the request collapse).
-* During braking the profile is re-solved every cycle with the current speed, distance and μ
-  (Cyber Tyre estimate when known, else map μ, else ``mu_default``); the request is the profile
-  value one cycle ahead, ``b·e^{α·dt}``. It is capped at ``a_max·μ·g``; the cap is raised to
-  ``decel_ceiling_mps2`` when stopping before the point needs more (the profile's final value,
-  or ``v²/2d``, exceeds ``a_max·μ·g``, or no profile exists). When the re-solved profile would
-  end above the friction limit ``μ·g`` (it cannot be realised), the request jumps to
-  ``decel_ceiling_mps2`` at once ("the maximum possible deceleration is reached as fast as
+* Actuator lag in the solve (documented choice): a request issued now is only realised about
+  ``actuator_lag_s`` later (plant: ~40 ms hydraulic dead time + ~60-80 ms pressure build-up;
+  the same 0.12 s as Type A's actuator model). Every solve (trigger and re-solve) therefore
+  starts from the state predicted ``actuator_lag_s`` ahead with the deceleration that is
+  already acting (the measured one; the current level if unknown): ``v_p = v − a·L``,
+  ``d_p = d − v·L + a·L²/2``. Without it the profile is planned as if the request acted at once,
+  the vehicle keeps falling behind it and the required final deceleration creeps up until it
+  exceeds μ·g (the request then latched at the ceiling near the end of every μ = 0.85 stop).
+* During braking the profile is re-solved every cycle with the current (predicted) speed,
+  distance and μ (Cyber Tyre estimate when known, else map μ, else ``mu_default``); the request
+  is the profile value one cycle ahead, ``b·e^{α·dt}``, as long as the profile ends at or below
+  ``a_max·μ·g``; above it the cap is raised to
+  ``decel_ceiling_mps2`` (the paper's ``a(T) <= a_max·μ·g`` cannot be kept any more): the
+  profile is followed unclipped while it ends below ``μ·g``, and
+  when it would end above the friction limit ``μ·g`` (it cannot be realised) the request jumps
+  to ``decel_ceiling_mps2`` at once ("the maximum possible deceleration is reached as fast as
   possible", paper, map-μ case). This is where a wrong (too high) map μ is corrected: with the
   Cyber Tyre estimate the jump comes earlier. Once the request has reached the ceiling it stays
   there until standstill (latched; without the latch the request chattered between the ceiling
-  and the cap on the next re-solve, which starts from the ceiling level).
+  and the cap on the next re-solve, which starts from the ceiling level). During braking the
+  escalation must persist for ``escalation_debounce_s`` (50 ms, five cycles) before it is
+  latched; meanwhile the current level is held: a single implausible friction sample must not
+  latch maximum braking, a real shortfall persists and escalates 50 ms later. At the trigger
+  (map μ, no estimate yet) an emergency goes to the ceiling at once.
+* Option ``replan_to_cap`` (off by default, not in the paper): when the profile would end above
+  ``a_max·μ·g`` while a constant ``a_max·μ·g`` still stops before the point, raise the level to
+  the ``b'`` whose profile ends exactly at ``a_max·μ·g`` (:func:`level_for_final_decel`). It
+  keeps the request smooth when the μ estimate drops below the planned value, but it replaces
+  the paper's "maximum possible deceleration as fast as possible" reaction to a wrong map μ.
+* Dead reckoning between position updates: the ego position comes from the GNSS fix (10 Hz)
+  while the function runs at 100 Hz; while the ego-front input has not changed, the distance
+  driven since (speed x dt) is subtracted from the distance to the latched point. Without it
+  the distance stood still for 100 ms and then jumped by up to 1.7 m, and each jump made the
+  re-solved profile look infeasible near the end of the stop (spurious escalation).
 * If the current level already stops before the point (no positive α), the level is held.
 * Braking continues to standstill (→ HOLD, as the radar logic) unless inputs go stale.
 """
@@ -58,10 +84,13 @@ class TypeBParams:
     k_min: float = 0.3  # paper: initial request ~30 % of the maximum possible deceleration
     a_max: float = 0.8  # paper: reaches 80 % of the maximum (driver keeps steerability)
     a_tuned_mps2: float = 1.0  # paper: a_tuned = 1 m/s²
-    stop_margin_m: float = 3.0  # assumption: half target width + 2 m
+    stop_margin_m: float = 8.0  # calibrated: stops further away than Type A (module docstring)
     mu_default: float = 0.85  # assumption: when neither estimate nor map is known
     gravity_mps2: float = GRAVITY_MPS2
     decel_ceiling_mps2: float = 10.0  # assumption: escalation cap (~1 g, below DBC max 15)
+    actuator_lag_s: float = 0.12  # request -> realised decel (plant brake; = Type A's 40 + 80 ms)
+    replan_to_cap: bool = False  # option: re-plan to end at a_max mu g instead (module docstring)
+    escalation_debounce_s: float = 0.05  # escalation must persist this long (module docstring)
     ttc_warning_s: float = 2.5  # same warning threshold as the radar logic (assumption)
     x_max: float = 1e6  # bracket bound on x = α·v0/b (final decel = b·(1+x))
     standstill_speed_mps: float = 0.2  # same as the radar logic
@@ -74,7 +103,13 @@ class TypeBParams:
                 raise ValueError(f"{name} must be in (0, 1]")
         if self.k_min > self.a_max:
             raise ValueError("k_min must be <= a_max")
-        for name in ("a_tuned_mps2", "stop_margin_m", "hold_time_s"):
+        for name in (
+            "a_tuned_mps2",
+            "stop_margin_m",
+            "hold_time_s",
+            "actuator_lag_s",
+            "escalation_debounce_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0")
@@ -186,6 +221,10 @@ class TypeBState:
     brake_time_s: float = 0.0
     hold_elapsed_s: float = 0.0
     max_braking: bool = False  # latched once the request reached the ceiling
+    escalation_s: float = 0.0  # how long the re-solve has asked for the ceiling (debounce)
+    fix_x_m: float = math.nan  # last ego-front position seen (global), for dead reckoning
+    fix_y_m: float = math.nan
+    since_fix_m: float = 0.0  # distance driven (speed x dt) since that position last changed
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,17 +249,81 @@ def _mu(inputs_mu: float | None, params: TypeBParams) -> float:
     return inputs_mu
 
 
+def predict_after_lag(
+    speed_mps: float, distance_m: float, acting_decel_mps2: float, lag_s: float
+) -> tuple[float, float]:
+    """(speed, distance to the stop point) ``lag_s`` ahead at the deceleration already acting.
+
+    Kinematics at constant deceleration, stopping at standstill (no reversing)."""
+    a = max(acting_decel_mps2, 0.0)
+    if lag_s <= 0.0:
+        return speed_mps, distance_m
+    t = min(lag_s, speed_mps / a) if a > 0.0 else lag_s
+    return speed_mps - a * t, distance_m - (speed_mps * t - 0.5 * a * t * t)
+
+
+def _q(x: float) -> float:
+    """q(x) = h(x)·(1+x): s(T)·a(T)/v0² of a profile, strictly increasing from 1/2 (x → 0)."""
+    return _h(x) * (1.0 + x)
+
+
+def level_for_final_decel(
+    speed_mps: float, distance_m: float, final_decel_mps2: float, x_max: float = 1e6
+) -> ExpProfile | None:
+    """The profile that stops in ``distance_m`` and ENDS at ``final_decel_mps2`` (eq. 6.8-6.10).
+
+    From ``s(T) = (v0²/b)·h(x)`` and ``|a(T)| = b·(1+x)``: ``q(x) = d·a_T/v0²``. A solution
+    with x > 0 exists iff ``v0²/(2d) < a_T`` (a constant ``a_T`` would stop short). ``None``
+    otherwise or on invalid input."""
+    v, d, a_t = speed_mps, distance_m, final_decel_mps2
+    if not all(math.isfinite(q) and q > 0.0 for q in (v, d, a_t)):
+        return None
+    y = d * a_t / (v * v)
+    if y <= 0.5:
+        return None
+    hi = 1.0
+    while _q(hi) <= y:
+        hi *= 2.0
+        if hi > x_max:
+            return None
+    try:
+        x = float(brentq(lambda q: _q(q) - y, 0.0, hi, xtol=1e-12, rtol=1e-12, maxiter=200))
+    except (ValueError, RuntimeError):
+        return None
+    if not x > 0.0:
+        return None
+    b = a_t / (1.0 + x)
+    alpha = x * b / v
+    return ExpProfile(
+        initial_decel_mps2=b,
+        alpha_per_s=alpha,
+        stop_time_s=math.log1p(x) / alpha,
+        final_decel_mps2=a_t,
+    )
+
+
 def type_b_triggered(
-    speed_mps: float, distance_m: float, initial_decel_mps2: float, mu: float, params: TypeBParams
+    speed_mps: float,
+    distance_m: float,
+    initial_decel_mps2: float,
+    mu: float,
+    params: TypeBParams,
+    acting_decel_mps2: float = 0.0,
 ) -> tuple[bool, ExpProfile | None]:
-    """Paper trigger: |a(T)| >= a_max·μ·g − a_tuned; also when no profile can stop before d."""
-    if distance_m <= 0.0:
+    """Paper trigger: |a(T)| >= a_max·μ·g − a_tuned; also when no profile can stop before d.
+
+    The profile is solved from the state ``actuator_lag_s`` ahead (see module docstring), with
+    ``acting_decel_mps2`` the deceleration already acting (0 before any braking)."""
+    v, d = predict_after_lag(speed_mps, distance_m, acting_decel_mps2, params.actuator_lag_s)
+    if d <= 0.0:
         return True, None
-    profile = solve_exp_profile(speed_mps, distance_m, initial_decel_mps2, params.x_max)
+    if v <= 0.0:
+        return False, None
+    profile = solve_exp_profile(v, d, initial_decel_mps2, params.x_max)
     if profile is None:
         # Either the initial level alone already stops in time (no threat yet), or the point is
         # too close for any exponential profile (emergency).
-        return speed_mps * speed_mps / (2.0 * distance_m) > initial_decel_mps2, None
+        return v * v / (2.0 * d) > initial_decel_mps2, None
     threshold = params.a_max * mu * params.gravity_mps2 - params.a_tuned_mps2
     return profile.final_decel_mps2 >= threshold, profile
 
@@ -232,27 +335,46 @@ def braking_request_mps2(
     mu: float,
     dt_s: float,
     params: TypeBParams,
+    acting_decel_mps2: float | None = None,
 ) -> tuple[float, ExpProfile | None]:
-    """Request during braking: re-solved profile one cycle ahead, capped (see module doc)."""
+    """Request during braking: re-solved profile one cycle ahead, capped (see module doc).
+
+    ``acting_decel_mps2``: the deceleration acting now (measured); ``None`` = assume the
+    current level. The solve starts ``actuator_lag_s`` ahead."""
     g = params.gravity_mps2
     b = max(params.k_min * mu * g, current_level_mps2)  # eq. 6.8, A = -max(k_min mu g, a_cur)
     cap = params.a_max * mu * g
     ceiling = params.decel_ceiling_mps2
-    if distance_m <= 0.0:
+    acting = current_level_mps2 if acting_decel_mps2 is None else acting_decel_mps2
+    v, d = predict_after_lag(speed_mps, distance_m, acting, params.actuator_lag_s)
+    if d <= 0.0:
         return ceiling, None
-    required = speed_mps * speed_mps / (2.0 * distance_m)
-    profile = solve_exp_profile(speed_mps, distance_m, b, params.x_max)
+    if v <= 0.0:  # standstill within the lag: keep the level
+        return min(b, ceiling), None
+    required = v * v / (2.0 * d)
+    profile = solve_exp_profile(v, d, b, params.x_max)
     if profile is None:
         if required <= b:  # current level already stops before the point: hold it
             value, limit = b, (cap if required <= cap else ceiling)
         else:  # too close for any profile: brake as hard as allowed
             value, limit = ceiling, ceiling
+    elif profile.final_decel_mps2 <= cap:
+        value, limit = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG)), cap  # eq. 6.8
+    elif params.replan_to_cap and required < cap:
+        replanned = level_for_final_decel(v, d, cap, params.x_max)
+        if replanned is None:  # numerically at the edge: keep the current profile
+            value, limit = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG)), ceiling
+        else:  # the profile would end above a_max·μ·g: re-plan it to end exactly there
+            profile = replanned
+            value = replanned.initial_decel_mps2 * math.exp(
+                min(replanned.alpha_per_s * dt_s, _MAX_EXP_ARG)
+            )
+            limit = cap
     elif profile.final_decel_mps2 > mu * g:
         # The remaining profile needs more than the friction allows: maximum braking at once.
         value, limit = ceiling, ceiling
     else:
-        value = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG))  # eq. 6.8
-        limit = cap if profile.final_decel_mps2 <= cap and required <= cap else ceiling
+        value, limit = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG)), ceiling
     return min(value, limit, ceiling), profile
 
 
@@ -289,17 +411,31 @@ def step_type_b(
         for c in inputs.conflicts:
             if c.vehicle_id == state.vehicle_id:
                 sx, sy = c.crossing_x_m, c.crossing_y_m
-        along = latched_point_distance_m(
-            sx, sy, inputs.ego_front_x_m, inputs.ego_front_y_m, inputs.ego_heading_rad
-        )
+        fx, fy = inputs.ego_front_x_m, inputs.ego_front_y_m
+        same_fix = fx == state.fix_x_m and fy == state.fix_y_m
+        since_fix = state.since_fix_m + speed * dt_s if same_fix else 0.0
+        along = latched_point_distance_m(sx, sy, fx, fy, inputs.ego_heading_rad) - since_fix
         d = along - params.stop_margin_m
-        request, profile = braking_request_mps2(speed, d, state.last_request_mps2, mu, dt_s, params)
-        max_braking = state.max_braking or request >= params.decel_ceiling_mps2
+        measured = inputs.ego_decel_mps2
+        acting = measured if measured is not None and math.isfinite(measured) else None
+        request, profile = braking_request_mps2(
+            speed, d, state.last_request_mps2, mu, dt_s, params, acting
+        )
+        escalation_s = state.escalation_s + dt_s if request >= params.decel_ceiling_mps2 else 0.0
+        max_braking = state.max_braking or (
+            escalation_s + _TIME_EPS_S >= params.escalation_debounce_s
+        )
         if max_braking:
             request = params.decel_ceiling_mps2
+        elif escalation_s > 0.0:  # not confirmed yet: hold the current level
+            request = state.last_request_mps2
         new = replace(
             state,
             max_braking=max_braking,
+            escalation_s=escalation_s,
+            fix_x_m=fx,
+            fix_y_m=fy,
+            since_fix_m=since_fix,
             last_request_mps2=request,
             stop_x_m=sx,
             stop_y_m=sy,
@@ -326,7 +462,7 @@ def step_type_b(
     for c in inputs.conflicts:
         warning = warning or c.ttc_s < params.ttc_warning_s
         d = c.distance_m - params.stop_margin_m
-        fired, profile = type_b_triggered(speed, d, b, mu, params)
+        fired, profile = type_b_triggered(speed, d, b, mu, params, a_current)
         if fired and (best is None or d < best[1]):
             best = (c, d, profile)
     if best is None or speed < params.standstill_speed_mps:
@@ -334,7 +470,7 @@ def step_type_b(
         return TypeBState(mode=mode), _idle(mode, warning)
     conflict, d, _ = best
     # First request: the same rule as during braking, from A = -max(k_min mu g, a_measured).
-    request, profile = braking_request_mps2(speed, d, a_current, mu, dt_s, params)
+    request, profile = braking_request_mps2(speed, d, a_current, mu, dt_s, params, a_current)
     new = TypeBState(
         mode=AebState.BRAKING,
         last_request_mps2=request,
@@ -342,6 +478,8 @@ def step_type_b(
         stop_y_m=conflict.crossing_y_m,
         vehicle_id=conflict.vehicle_id,
         max_braking=request >= params.decel_ceiling_mps2,
+        fix_x_m=inputs.ego_front_x_m,
+        fix_y_m=inputs.ego_front_y_m,
     )
     out = TypeBOutputs(
         request,

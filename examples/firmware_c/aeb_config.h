@@ -25,10 +25,12 @@
 #ifndef AEB_PATH_ANGLE_MAX_DEG
 #define AEB_PATH_ANGLE_MAX_DEG 135.0
 #endif
-/* |vy| > 2 m/s, strict (paper, read literally). The lead may recalibrate this (a "2 km/h"
- * reading, 0.556 m/s, is discussed in ecu_emulator/logic/activation.py). */
+/* |vy| > threshold, strict. Calibrated (tools/calibrate.py, docs/calibration.md): the paper's
+ * "|vy| > 2" read as 2 km/h = 0.5556 m/s, so that the paper's 5 km/h targets activate (with
+ * 2 m/s they never do, yet both result maps show them avoided). Same as the emulator's
+ * ActivationParams.target_vy_min_mps; the literal 2 m/s reading is -DAEB_VY_MIN_MPS=2.0. */
 #ifndef AEB_VY_MIN_MPS
-#define AEB_VY_MIN_MPS 2.0
+#define AEB_VY_MIN_MPS 0.5555555555555556 /* 2 km/h */
 #endif
 /* 5 km/h <= v_ego <= 60 km/h, inclusive (paper). */
 #ifndef AEB_EGO_SPEED_MIN_MPS
@@ -40,12 +42,12 @@
 
 /* --- crossing-point TTC (paper eq. 5.7-5.11) --------------------------------------------- */
 /* delta(v_ego) of eq. 5.11: piecewise-linear over ego speed, clamped at the table ends.
- * The paper tuned delta over speed but does not publish it; start value 1.0 s everywhere
- * (lead's brief). The Python emulator's geometric estimate would be {1.0, 1.0, 0.75, 0.55}. */
+ * Calibrated (tools/calibrate.py, docs/calibration.md): 1.8 s at every speed, as the emulator's
+ * TtcParams (the maps only bound delta from below: 1.57 s for a 5 km/h target). */
 #define AEB_DELTA_TABLE_LEN 4
 #define AEB_DELTA_SPEED_POINTS_MPS                                                      \
     {0.0, 20.0 * AEB_KMH_TO_MPS, 40.0 * AEB_KMH_TO_MPS, 60.0 * AEB_KMH_TO_MPS}
-#define AEB_DELTA_VALUES_S {1.0, 1.0, 1.0, 1.0}
+#define AEB_DELTA_VALUES_S {1.8, 1.8, 1.8, 1.8}
 /* A vehicle slower than this never reaches the crossing point (emulator TtcParams). */
 #define AEB_TTC_MIN_SPEED_MPS 0.1
 /* |sin| of the angle between the paths below which they count as parallel (emulator). */
@@ -56,13 +58,20 @@
 #define AEB_TTC_WARNING_S 2.5 /* assumption (emulator): warning ahead of braking */
 
 /* --- velocity-staged braking (paper, figure "Scheme of Commercial AEB Logic") ------------ */
-/* v_b, v_a read from the scheme's proportions; levels from its bar heights scaled so that
- * Level B = 8.3 m/s^2 (emulator RadarAebParams). */
+/* v_b, v_a read from the scheme's proportions; levels calibrated against the paper's result
+ * maps (tools/calibrate.py, docs/calibration.md), the same as the emulator's RadarAebParams. */
 #define AEB_SPEED_B_MPS (20.0 * AEB_KMH_TO_MPS) /* v <= v_b: Level C */
 #define AEB_SPEED_A_MPS (40.0 * AEB_KMH_TO_MPS) /* v_b < v <= v_a: Level A 300 ms, then B */
-#define AEB_LEVEL_A_MPS2 5.0
-#define AEB_LEVEL_B_MPS2 8.3
+#define AEB_LEVEL_A_MPS2 3.5
+#define AEB_LEVEL_B_MPS2 8.0
 #define AEB_LEVEL_C_MPS2 10.0
+/* Stage selection: the calibrated emulator re-evaluates the stage from the CURRENT speed every
+ * tick (RadarAebParams.stage_from_start_speed = False: the request steps A -> B -> C as the
+ * ego slows). 1 = stage chosen from the speed at brake start. NOTE: aeb_logic.c does not read
+ * this flag yet and always uses the start speed (= 1); it must pass the current speed to
+ * staged_level() when this is 0 to stay in step with the emulator once the speed crosses
+ * v_a or v_b during braking. */
+#define AEB_STAGE_FROM_START_SPEED 0
 #define AEB_STAGE_A_TIME_S 0.3        /* paper: Level A for 300 ms in stage B */
 #define AEB_STANDSTILL_SPEED_MPS 0.2  /* assumption (emulator): "complete stop" */
 #define AEB_HOLD_TIME_S 2.0           /* assumption (emulator): standstill hold duration */

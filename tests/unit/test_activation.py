@@ -1,5 +1,6 @@
-"""Activation criteria: boundaries exactly as in the paper (strict 45°/135°, strict |vy| = 2 m/s,
-inclusive 5 and 60 km/h)."""
+"""Activation criteria: boundaries as in the paper (strict 45°/135°, strict |vy| threshold,
+inclusive 5 and 60 km/h). The |vy| threshold is the calibrated "2 km/h" reading by default; the
+literal 2 m/s reading is tested with explicit parameters."""
 
 from __future__ import annotations
 
@@ -19,7 +20,9 @@ from ecu_emulator.logic.activation import (
 )
 
 P = ActivationParams()
+P_LITERAL = ActivationParams(target_vy_min_mps=VY_MIN_PAPER_MPS)
 KMH = 1.0 / 3.6
+VY = 2.0 * KMH  # calibrated default threshold: 2 km/h
 UP = 1.0 + 1e-9  # relative nudge across a boundary
 
 
@@ -50,6 +53,26 @@ def test_path_angle_is_exact_on_diagonals() -> None:
     assert path_angle_deg(0.0, 1.0) == 90.0
 
 
+def test_default_threshold_is_the_calibrated_2_kmh_reading() -> None:
+    assert P.target_vy_min_mps == VY_MIN_KMH_READING_MPS == pytest.approx(0.5556, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("vy", "expected"),
+    [
+        (VY, False),  # strict at 2 km/h
+        (-VY, False),
+        (VY * UP, True),
+        (-VY * UP, True),
+        (5.0 * KMH, True),  # the paper's slowest target (5 km/h) activates
+        (0.5, False),
+        (0.0, False),
+    ],
+)
+def test_lateral_speed_boundary(vy: float, expected: bool) -> None:
+    assert target_lateral_speed_ok(vy, P) is expected
+
+
 @pytest.mark.parametrize(
     ("vy", "expected"),
     [
@@ -61,8 +84,8 @@ def test_path_angle_is_exact_on_diagonals() -> None:
         (0.0, False),
     ],
 )
-def test_lateral_speed_boundary(vy: float, expected: bool) -> None:
-    assert target_lateral_speed_ok(vy, P) is expected
+def test_lateral_speed_boundary_literal_reading(vy: float, expected: bool) -> None:
+    assert target_lateral_speed_ok(vy, P_LITERAL) is expected
 
 
 @pytest.mark.parametrize(
@@ -84,7 +107,8 @@ def test_ego_speed_boundaries(v: float, expected: bool) -> None:
     ("ego", "vx", "vy", "expected"),
     [
         (30 * KMH, 0.0, 8.0, True),
-        (30 * KMH, 0.0, 2.0, False),  # |vy| = 2 exactly
+        (30 * KMH, 0.0, VY, False),  # |vy| = 2 km/h exactly
+        (30 * KMH, 0.0, 5.0 * KMH, True),  # 5 km/h target
         (4 * KMH, 0.0, 8.0, False),  # ego too slow
         (61 * KMH, 0.0, 8.0, False),  # ego too fast
         (30 * KMH, 8.0, 8.0, False),  # 45°
@@ -100,9 +124,8 @@ def test_five_kmh_target_depends_on_the_vy_reading() -> None:
     """A 5 km/h crossing target never activates with 2 m/s, does with the 2 km/h reading."""
     vy = 5.0 * KMH
     assert VY_MIN_PAPER_MPS == 2.0
-    assert not activation_criteria_met(30 * KMH, 0.0, vy, P)
-    alt = ActivationParams(target_vy_min_mps=VY_MIN_KMH_READING_MPS)
-    assert activation_criteria_met(30 * KMH, 0.0, vy, alt)
+    assert not activation_criteria_met(30 * KMH, 0.0, vy, P_LITERAL)
+    assert activation_criteria_met(30 * KMH, 0.0, vy, P)
 
 
 @pytest.mark.parametrize(

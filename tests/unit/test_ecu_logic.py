@@ -94,7 +94,9 @@ def test_radar_braking_starts_when_ttc_drops_below_1_5_s() -> None:
     # 40 km/h = v_a → stage B: Level A for 300 ms, then Level B
     assert [o.stage for o in outs[k0 : k0 + 30]] == [AebStage.LEVEL_A] * 30
     assert outs[k0 + 30].stage == AebStage.LEVEL_B
-    assert outs[k0].decel_request_mps2 == 5.0 and outs[k0 + 30].decel_request_mps2 == 8.3
+    radar = EcuParams().radar
+    assert outs[k0].decel_request_mps2 == radar.level_a_mps2
+    assert outs[k0 + 30].decel_request_mps2 == radar.level_b_mps2
     assert all(o.throttle_cut and 0.0 < o.brake_pedal_cmd <= 1.0 for o in outs[k0:])
     assert all(o.decel_request_mps2 == 0.0 for o in outs[:k0])
 
@@ -120,10 +122,11 @@ def test_type_a_braking_distance_trigger_before_the_radar(mu: float) -> None:
     o = outs[k0]
     assert o.trigger == AebTrigger.BRAKING_DISTANCE and o.active_system == ActiveSystem.TYPE_A
     distance = d0 - v * k0 * DT
-    expected = braking_distance_m(v, mu, params.radar, params.type_a) + params.type_a.margin_m
-    assert expected - v * DT < distance <= expected  # first tick with BD + margin >= distance
+    bd = braking_distance_m(v, mu, params.radar, params.type_a)
+    expected = params.type_a.safety_factor * bd + params.type_a.margin_m
+    assert expected - v * DT < distance <= expected  # first tick with k·BD + margin >= distance
     assert distance > 1.5 * v  # earlier than the radar TTC trigger (25 m)
-    assert o.braking_distance_m == pytest.approx(expected - params.type_a.margin_m)
+    assert o.braking_distance_m == pytest.approx(bd)
 
 
 def test_type_b_profile_trigger() -> None:

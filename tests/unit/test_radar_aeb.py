@@ -19,21 +19,28 @@ KMH = 1.0 / 3.6
 P = RadarAebParams()
 DT = 0.01
 EPS = 1e-9
+A, B, C = P.level_a_mps2, P.level_b_mps2, P.level_c_mps2
+
+
+def test_calibrated_levels_keep_the_paper_order_and_speeds() -> None:
+    # paper's scheme: Level A < Level B < Level C; v_b = 20, v_a = 40 km/h (figure proportions)
+    assert 0.0 < A < B < C <= 10.0
+    assert (P.speed_b_mps, P.speed_a_mps) == (pytest.approx(20 * KMH), pytest.approx(40 * KMH))
 
 
 @pytest.mark.parametrize(
     ("v", "t", "stage", "decel"),
     [
-        (5 * KMH, 0.0, AebStage.LEVEL_C, 10.0),
-        (20 * KMH, 0.0, AebStage.LEVEL_C, 10.0),  # v = v_b → C (inclusive)
-        (20 * KMH + EPS, 0.0, AebStage.LEVEL_A, 5.0),  # just above v_b → stage B, Level A
-        (20 * KMH + EPS, 0.299, AebStage.LEVEL_A, 5.0),
-        (20 * KMH + EPS, 0.3, AebStage.LEVEL_B, 8.3),  # after 300 ms → Level B
-        (40 * KMH, 0.0, AebStage.LEVEL_A, 5.0),  # v = v_a still stage B
-        (40 * KMH, 0.3, AebStage.LEVEL_B, 8.3),
-        (40 * KMH + EPS, 0.0, AebStage.LEVEL_A, 5.0),  # stage A
-        (40 * KMH + EPS, 5.0, AebStage.LEVEL_A, 5.0),  # stage A stays Level A
-        (60 * KMH, 5.0, AebStage.LEVEL_A, 5.0),
+        (5 * KMH, 0.0, AebStage.LEVEL_C, C),
+        (20 * KMH, 0.0, AebStage.LEVEL_C, C),  # v = v_b → C (inclusive)
+        (20 * KMH + EPS, 0.0, AebStage.LEVEL_A, A),  # just above v_b → stage B, Level A
+        (20 * KMH + EPS, 0.299, AebStage.LEVEL_A, A),
+        (20 * KMH + EPS, 0.3, AebStage.LEVEL_B, B),  # after 300 ms → Level B
+        (40 * KMH, 0.0, AebStage.LEVEL_A, A),  # v = v_a still stage B
+        (40 * KMH, 0.3, AebStage.LEVEL_B, B),
+        (40 * KMH + EPS, 0.0, AebStage.LEVEL_A, A),  # stage A
+        (40 * KMH + EPS, 5.0, AebStage.LEVEL_A, A),  # stage A stays Level A
+        (60 * KMH, 5.0, AebStage.LEVEL_A, A),
     ],
 )
 def test_staged_levels_at_the_boundaries(v: float, t: float, stage: AebStage, decel: float) -> None:
@@ -76,16 +83,18 @@ def test_stage_b_holds_level_a_for_300_ms_then_level_b() -> None:
     assert all(m == AebState.BRAKING for m, _, _ in res)
 
 
-def test_stage_from_start_speed_is_kept_while_slowing() -> None:
+def test_stage_from_start_speed_is_kept_while_slowing_when_configured() -> None:
+    params = RadarAebParams(stage_from_start_speed=True)
     speeds = [45 * KMH] * 5 + [30 * KMH] * 40 + [15 * KMH] * 10
-    res = _run(speeds, [1.0] + [None] * (len(speeds) - 1))
+    res = _run(speeds, [1.0] + [None] * (len(speeds) - 1), params)
     assert {s for _, s, _ in res} == {AebStage.LEVEL_A}  # started in stage A
 
 
-def test_stage_reevaluated_from_current_speed_when_configured() -> None:
-    params = RadarAebParams(stage_from_start_speed=False)
+def test_stage_reevaluated_from_current_speed_by_default() -> None:
+    """Calibrated reading: the request steps A → B → C as the ego slows ("stepped scheme")."""
+    assert not P.stage_from_start_speed
     speeds = [45 * KMH] * 5 + [30 * KMH] * 40 + [15 * KMH] * 10
-    res = _run(speeds, [1.0] + [None] * (len(speeds) - 1), params)
+    res = _run(speeds, [1.0] + [None] * (len(speeds) - 1))
     stages = [s for _, s, _ in res]
     assert stages[0] == AebStage.LEVEL_A
     assert stages[44] == AebStage.LEVEL_B  # stage B after 300 ms of braking

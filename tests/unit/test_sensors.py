@@ -45,7 +45,10 @@ from plant.sensors import (
 from plant.world import Field, IntersectionParams
 
 OPEN = IntersectionParams(field=Field.OPEN)
-OBSTRUCTED = IntersectionParams(field=Field.OBSTRUCTED)
+# the corner of the paper's sketch (-7, -3.5): the occlusion tables below are built for it
+OBSTRUCTED = IntersectionParams(
+    field=Field.OBSTRUCTED, building_corner_x_m=-7.0, building_corner_y_m=-3.5
+)
 EGO_AT_ORIGIN = Pose(-2.2, 0.0, 0.0)  # front-bumper centre at the global origin
 
 

@@ -131,7 +131,18 @@ def test_point_behind_a_vehicle_is_no_conflict(target: Track) -> None:
     ],
 )
 def test_delta_table_interpolation(v_kmh: float, expected: float) -> None:
-    assert delta_s(v_kmh * KMH, P) == pytest.approx(expected)
+    # a non-flat table (the pre-calibration geometric estimate) exercises the interpolation
+    table = TtcParams(delta_values_s=(1.0, 1.0, 0.75, 0.55))
+    assert delta_s(v_kmh * KMH, table) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("v_kmh", [0.0, 5.0, 20.0, 37.0, 60.0, 90.0])
+def test_calibrated_delta_covers_the_slowest_paper_target(v_kmh: float) -> None:
+    """Calibrated δ: 1.8 s at every speed, above the 1.57 s ΔTTR of a 5 km/h target on the
+    paper's collision course ((L/2) / v_t with the radar on the target's front corner), below
+    the 2 s of a target that passes 2 s before or after the ego."""
+    assert delta_s(v_kmh * KMH, P) == pytest.approx(1.8)
+    assert 2.175 / (5.0 * KMH) < delta_s(v_kmh * KMH, P) < 2.0
 
 
 def test_radar_ttc_60_60_collision_course() -> None:

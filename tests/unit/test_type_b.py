@@ -13,6 +13,8 @@ from ecu_emulator.logic.type_b import (
     TypeBParams,
     TypeBState,
     braking_request_mps2,
+    level_for_final_decel,
+    predict_after_lag,
     profile_stop_distance_m,
     solve_exp_profile,
     step_type_b,
@@ -93,7 +95,10 @@ def test_trigger_threshold_a_T_vs_a_max_mu_g_minus_a_tuned() -> None:
             flips.append(d)
             previous = fired
     assert len(flips) == 1
-    prof = solve_exp_profile(v, flips[0], b)
+    # the profile is solved from the state one actuator lag ahead (no braking yet: a = 0)
+    v_p, d_p = predict_after_lag(v, flips[0], 0.0, P.actuator_lag_s)
+    assert (v_p, d_p) == (v, pytest.approx(flips[0] - v * P.actuator_lag_s))
+    prof = solve_exp_profile(v_p, d_p, b)
     assert prof is not None
     assert prof.final_decel_mps2 == pytest.approx(threshold, abs=0.05)
 
@@ -184,19 +189,63 @@ def test_closed_loop_stops_before_the_point_with_known_mu(mu: float) -> None:
     assert r["peak"] <= 1.05 * P.a_max * mu * G
 
 
-def test_wrong_map_mu_is_corrected_by_the_estimate() -> None:
-    """Paper case: map μ = 0.6, real μ = 0.4; the Cyber Tyre estimate (0.4) arrives once braking
-    has started. With it the re-solved profile is seen to exceed μ·g and the request jumps to the
-    ceiling ("maximum possible deceleration as fast as possible"): the ego stops with more room."""
+def test_optimistic_map_mu_starts_later_and_still_stops() -> None:
+    """Paper case: map μ = 0.6, real μ = 0.4. The optimistic map starts braking later than the
+    right one; its plan ends near a_max·0.6·g − a_tuned = 3.7 m/s², still inside the real 0.4·g
+    = 3.92 m/s², so the ego stops before the point with or without the Cyber Tyre estimate (the
+    estimate only lifts the cap: the profile is followed above a_max·0.4·g)."""
     with_estimate = _simulate(0.4, 0.6, 0.4)
     without = _simulate(0.4, 0.6, None)
     known = _simulate(0.4, 0.4, None)
-    for r in (with_estimate, without):
-        assert r["v_end"] < P.standstill_speed_mps and r["stop_x"] <= 0.0
-    assert with_estimate["peak"] == P.decel_ceiling_mps2
-    assert without["peak"] < P.decel_ceiling_mps2
-    assert with_estimate["stop_x"] < without["stop_x"] - 1.0  # more room left
-    assert with_estimate["start_x"] > known["start_x"]  # the optimistic map starts braking later
+    for r in (with_estimate, without, known):
+        assert r["v_end"] < P.standstill_speed_mps and -P.stop_margin_m - 1.0 <= r["stop_x"] <= 0.0
+    assert P.a_max * 0.4 * G < with_estimate["peak"] < 0.4 * G
+    assert with_estimate["start_x"] > known["start_x"] + 10.0  # starts braking later
+    assert known["peak"] <= P.a_max * 0.4 * G  # the right map stays inside its cap
+
+
+def test_grossly_wrong_map_mu_jumps_to_maximum_braking() -> None:
+    """Map μ = 0.85 on a real 0.4: once the estimate arrives the remaining profile would need
+    more than μ·g, so the request jumps to the ceiling ("maximum possible deceleration as fast as
+    possible") and stays there."""
+    r = _simulate(0.4, 0.85, 0.4)
+    assert r["peak"] == P.decel_ceiling_mps2
+    assert r["v_end"] < P.standstill_speed_mps
+
+
+def test_replan_option_keeps_the_request_at_the_cap() -> None:
+    """Option replan_to_cap: when the profile would end above a_max·μ·g but a constant
+    a_max·μ·g still stops in time, the level is raised so that the profile ends exactly there."""
+    v, d, mu = 12.0, 16.0, 0.64
+    cap = P.a_max * mu * G
+    prof = level_for_final_decel(v, d, cap)
+    assert prof is not None and prof.final_decel_mps2 == pytest.approx(cap)
+    assert profile_stop_distance_m(v, prof.initial_decel_mps2, prof.alpha_per_s) == pytest.approx(d)
+    assert level_for_final_decel(v, v * v / (2 * cap) - 0.1, cap) is None  # constant cap too weak
+    on = TypeBParams(replan_to_cap=True, actuator_lag_s=0.0)
+    off = TypeBParams(actuator_lag_s=0.0)
+    b = 4.0  # current level whose profile ends between the cap and mu g
+    prof_b = solve_exp_profile(v, d, b)
+    assert prof_b is not None and cap < prof_b.final_decel_mps2 <= mu * G
+    req_on, p_on = braking_request_mps2(v, d, b, mu, 0.01, on)
+    req_off, _ = braking_request_mps2(v, d, b, mu, 0.01, off)
+    assert p_on is not None and p_on.final_decel_mps2 == pytest.approx(cap)
+    assert b < req_on <= cap and req_off == pytest.approx(b * math.exp(prof_b.alpha_per_s * 0.01))
+
+
+@pytest.mark.parametrize(
+    ("v", "d", "a", "lag", "expected"),
+    [
+        (10.0, 20.0, 0.0, 0.1, (10.0, 19.0)),  # not braking: coasts v·L
+        (10.0, 20.0, 5.0, 0.1, (9.5, 20.0 - 0.975)),
+        (1.0, 20.0, 10.0, 0.5, (0.0, 20.0 - 0.05)),  # stops inside the lag
+        (10.0, 20.0, 5.0, 0.0, (10.0, 20.0)),
+    ],
+)
+def test_predict_after_lag(
+    v: float, d: float, a: float, lag: float, expected: tuple[float, float]
+) -> None:
+    assert predict_after_lag(v, d, a, lag) == pytest.approx(expected)
 
 
 def test_hold_at_standstill_and_release_on_stale_inputs() -> None:

@@ -257,10 +257,15 @@ def test_constant_speed_run_ends_with_target_cleared_when_ego_is_slower_to_arriv
 # ---------------------------------------------------------------------------------------------
 
 
-def test_default_building_corner_from_paper_figure() -> None:
-    assert DEFAULT_BUILDING_CORNER_X_M == pytest.approx(-7.0)
-    assert DEFAULT_BUILDING_CORNER_Y_M == pytest.approx(-3.5)
-    building = IntersectionParams(field=Field.OBSTRUCTED).obstacles[0]
+def test_default_building_corner_is_the_calibrated_one_clear_of_both_lanes() -> None:
+    # docs/calibration.md: fitted to the paper's obstructed-field map
+    assert DEFAULT_BUILDING_CORNER_X_M == pytest.approx(-3.0)
+    assert DEFAULT_BUILDING_CORNER_Y_M == pytest.approx(-2.0)
+    assert DEFAULT_BUILDING_CORNER_X_M < -1.75 and DEFAULT_BUILDING_CORNER_Y_M < -1.75
+
+
+def test_building_quadrant_of_a_given_corner() -> None:
+    building = SKETCH.obstacles[0]
     assert point_in_polygon((-7.0, -3.5), building)  # corner
     assert point_in_polygon((-50.0, -50.0), building)  # far into the quadrant
     assert not point_in_polygon((-6.9, -10.0), building)  # pavement of the target road
@@ -268,7 +273,12 @@ def test_default_building_corner_from_paper_figure() -> None:
     assert IntersectionParams(field=Field.OPEN).obstacles == ()
 
 
-OBSTRUCTED = IntersectionParams(field=Field.OBSTRUCTED)
+# these geometry tests use the corner of the paper's sketch, (-7, -3.5): 3.5 m lanes and a
+# 1.75 m pavement; the calibrated default is closer to the lanes (docs/calibration.md)
+SKETCH = IntersectionParams(
+    field=Field.OBSTRUCTED, building_corner_x_m=-7.0, building_corner_y_m=-3.5
+)
+OBSTRUCTED = SKETCH
 
 
 @pytest.mark.parametrize(
@@ -295,7 +305,12 @@ def test_line_of_sight_table(
 
 def test_oblique_building_face_follows_target_road() -> None:
     th = math.radians(60)
-    inter = IntersectionParams(field=Field.OBSTRUCTED, crossing_angle_rad=th)
+    inter = IntersectionParams(
+        field=Field.OBSTRUCTED,
+        crossing_angle_rad=th,
+        building_corner_x_m=-7.0,
+        building_corner_y_m=-3.5,
+    )
     building = inter.obstacles[0]
     back = (-7.0 - 10.0 * math.cos(th), -3.5 - 10.0 * math.sin(th))  # on the oblique face
     assert point_in_polygon(back, building)
