@@ -20,7 +20,7 @@ import sys
 import threading
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import can
@@ -30,6 +30,7 @@ from dbc.secoc import AUTH_FRAME, AuthStatus, AuthTarget, SecOcReceiver, load_ke
 from ecu_emulator.friction import FrictionEstimate, FrictionEstimator, FrictionMeasurement
 from ecu_emulator.logic import ecu as logic
 from ecu_emulator.logic.enums import ActiveSystem, FaultFlag, RadarSensor
+from ecu_emulator.logic.tracking import Observation, TrackerParams, TrackerState, update_tracks
 from hil_runner.clock import PLANT_STEP_S, Clock, MonotonicClock
 
 RADAR_PREFIX = {
@@ -59,6 +60,10 @@ class EcuNodeParams:
     timeout_cycles: float = 3.0  # an input is stale after this many of its DBC periods
     e2e_fault_hold_s: float = 0.5  # FaultFlags.E2E stays set this long after a rejected frame
     radar_slots: int = 4  # object slots per radar (RadarX_Obj0..3)
+    tracker: TrackerParams = field(default_factory=TrackerParams)  # act on confirmed tracks only
+    min_friction_confidence: float = 0.8  # FrictionEstimate.confidence to override the map
+    friction_hold_s: float = 0.2  # ... held this long, stable within 10 %
+    abs_memory_s: float = 2.0  # ... with ABS active within this time (tyres at their peak)
 
 
 @dataclass(slots=True)
@@ -109,6 +114,10 @@ class EcuNode:
             for slot in range(self.node_params.radar_slots)
         )
         self._last_tyre_rx = -math.inf
+        self.tracks = TrackerState()
+        self._friction_since: float | None = None
+        self._friction_ref: float | None = None
+        self._abs_active_s = -math.inf
 
     @property
     def tick_period_s(self) -> float:
@@ -178,7 +187,7 @@ class EcuNode:
         if imu is None:
             flags |= FaultFlag.IMU
 
-        objects: list[logic.RadarObject] = []
+        observations: list[Observation] = []
         sensors_seen: set[RadarSensor] = set()
         for sensor, name in self._radar_names:
             obj = self._fresh(name, now_s)
@@ -186,16 +195,33 @@ class EcuNode:
                 continue
             sensors_seen.add(sensor)
             if obj["ObjValid"]:
-                objects.append(
-                    logic.RadarObject(
-                        sensor=sensor,
-                        object_id=int(obj["ObjId"]),
-                        dx_m=float(obj["DistLong"]),
-                        dy_m=float(obj["DistLat"]),
-                        vx_rel_mps=float(obj["VrelLong"]),
-                        vy_rel_mps=float(obj["VrelLat"]),
+                observations.append(
+                    Observation(
+                        sensor,
+                        int(obj["ObjId"]),
+                        self.latest[name].rx_time_s,
+                        float(obj["DistLong"]),
+                        float(obj["DistLat"]),
+                        float(obj["VrelLong"]),
+                        float(obj["VrelLat"]),
                     )
                 )
+        # only confirmed tracks reach the logic: a lone frame that passed CRC and counter by
+        # chance must not describe a vehicle (ecu_emulator/logic/tracking.py)
+        self.tracks, confirmed = update_tracks(
+            self.tracks, observations, now_s, self.node_params.tracker
+        )
+        objects = [
+            logic.RadarObject(
+                sensor=o.sensor,
+                object_id=o.object_id,
+                dx_m=o.dx_m,
+                dy_m=o.dy_m,
+                vx_rel_mps=o.vx_rel_mps,
+                vy_rel_mps=o.vy_rel_mps,
+            )
+            for o in confirmed
+        ]
         if len(sensors_seen) < len(RADAR_PREFIX):
             flags |= FaultFlag.RADAR
 
@@ -240,8 +266,9 @@ class EcuNode:
             flags |= FaultFlag.V2X
         if now_s - self.last_e2e_error_s <= self.node_params.e2e_fault_hold_s:
             flags |= FaultFlag.E2E
-        estimate = self.friction
-        est_mu = estimate.mu if estimate is not None and estimate.known else None
+        # the Cyber Tyre estimate replaces the map only once it is identified with confidence
+        # (the tyres must slip into the curve's non-linear part; before that the fit is guesswork)
+        est_mu = self._trusted_friction(now_s)
         return logic.EcuInputs(
             time_s=now_s,
             ego_speed_mps=ego_speed,
@@ -254,6 +281,37 @@ class EcuNode:
             friction_estimate_mu=est_mu,
             fault_flags=int(flags),
         )
+
+    def _trusted_friction(self, now_s: float) -> float | None:
+        """The estimate, once confident and stable (within 10 %) for ``friction_hold_s``.
+
+        At low slip several reference shapes fit the data equally (0.41 at the peak of a wet
+        curve, or 0.85 in the linear part of a dry one) and the estimator can be confident and
+        wrong; the potential friction is identified only once the tyres reach the curve's peak,
+        which the ESC reports as ABS intervention. So the estimate replaces the map only while
+        ABS has been active within ``abs_memory_s`` and after it held still for a while.
+        """
+        est = self.friction
+        p = self.node_params
+        pressure = self._fresh("ESC_BrakePressure", now_s)
+        if pressure is not None and pressure["AbsActive"]:
+            self._abs_active_s = now_s
+        # identification needs the tyres at the peak of their curve: the ESC says so (ABS)
+        at_peak = now_s - self._abs_active_s <= p.abs_memory_s
+        if (
+            est is None
+            or not est.known
+            or est.mu is None
+            or est.confidence < p.min_friction_confidence
+            or not at_peak
+        ):
+            self._friction_since = None
+            return None
+        ref = self._friction_ref
+        if self._friction_since is None or ref is None or abs(est.mu - ref) > 0.1 * ref:
+            self._friction_since, self._friction_ref = now_s, est.mu
+            return None
+        return est.mu if now_s - self._friction_since >= p.friction_hold_s else None
 
     def _update_friction(self, now_s: float) -> None:
         wheels = self._fresh("ESC_WheelSpeeds", now_s)

@@ -67,11 +67,11 @@
 #define AEB_LEVEL_C_MPS2 10.0
 /* Stage selection: the calibrated emulator re-evaluates the stage from the CURRENT speed every
  * tick (RadarAebParams.stage_from_start_speed = False: the request steps A -> B -> C as the
- * ego slows). 1 = stage chosen from the speed at brake start. NOTE: aeb_logic.c does not read
- * this flag yet and always uses the start speed (= 1); it must pass the current speed to
- * staged_level() when this is 0 to stay in step with the emulator once the speed crosses
- * v_a or v_b during braking. */
+ * ego slows; the 300 ms Level A of the middle band is counted from the start of braking, as in
+ * the emulator). 1 = stage chosen once, from the speed at brake start (the old behaviour). */
+#ifndef AEB_STAGE_FROM_START_SPEED
 #define AEB_STAGE_FROM_START_SPEED 0
+#endif
 #define AEB_STAGE_A_TIME_S 0.3        /* paper: Level A for 300 ms in stage B */
 #define AEB_STANDSTILL_SPEED_MPS 0.2  /* assumption (emulator): "complete stop" */
 #define AEB_HOLD_TIME_S 2.0           /* assumption (emulator): standstill hold duration */

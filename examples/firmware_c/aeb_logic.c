@@ -140,13 +140,17 @@ bool aeb_min_ttc(const aeb_radar_object_t *objects, size_t n, double ego_speed_m
 }
 
 /* --- staged braking state machine (paper, figure "Scheme of Commercial AEB Logic") -------- */
-static void staged_level(double start_speed_mps, double brake_time_s, uint8_t *stage,
+/* speed_mps = the speed that selects the stage (see set_braking); brake_time_s = time since
+ * braking started, which also times the 300 ms Level A of the middle band: when the speed only
+ * enters that band later in the braking, the 300 ms have usually elapsed and Level B follows
+ * at once (emulator staged_level). */
+static void staged_level(double speed_mps, double brake_time_s, uint8_t *stage,
                          double *decel_mps2)
 {
-    if (start_speed_mps <= AEB_SPEED_B_MPS) {
+    if (speed_mps <= AEB_SPEED_B_MPS) {
         *stage = STAGE_C;
         *decel_mps2 = AEB_LEVEL_C_MPS2;
-    } else if (start_speed_mps <= AEB_SPEED_A_MPS) {
+    } else if (speed_mps <= AEB_SPEED_A_MPS) {
         if (brake_time_s + AEB_TIME_EPS_S < AEB_STAGE_A_TIME_S) {
             *stage = STAGE_A; /* Level A for 300 ms ... */
             *decel_mps2 = AEB_LEVEL_A_MPS2;
@@ -172,11 +176,20 @@ static void set_idle(aeb_outputs_t *out, uint8_t mode, bool warning)
     out->trigger = TRIGGER_NONE;
 }
 
-static void set_braking(const aeb_state_t *state, aeb_outputs_t *out)
+/* speed_mps = current ego speed. AEB_STAGE_FROM_START_SPEED 0: the stage is re-evaluated from
+ * it every tick (A -> B -> C as the ego slows; emulator stage_from_start_speed = False);
+ * 1: the stage is chosen once, from the speed at brake start. */
+static void set_braking(const aeb_state_t *state, double speed_mps, aeb_outputs_t *out)
 {
     uint8_t stage;
     double decel;
-    staged_level(state->start_speed_mps, state->brake_time_s, &stage, &decel);
+#if AEB_STAGE_FROM_START_SPEED
+    (void)speed_mps;
+    const double select_mps = state->start_speed_mps;
+#else
+    const double select_mps = speed_mps;
+#endif
+    staged_level(select_mps, state->brake_time_s, &stage, &decel);
     out->brake_request_active = decel > 0.0;
     out->warning_request = true; /* the warning stays on throughout braking */
     out->decel_request_mps2 = decel;
@@ -241,7 +254,7 @@ void aeb_logic_step(aeb_state_t *state, const aeb_inputs_t *in, double dt_s, aeb
             state->hold_elapsed_s = 0.0;
             set_hold(out);
         } else {
-            set_braking(state, out);
+            set_braking(state, speed, out);
         }
         break;
     default: /* STANDBY, WARNING, or FAULT with good inputs again */
@@ -253,7 +266,7 @@ void aeb_logic_step(aeb_state_t *state, const aeb_inputs_t *in, double dt_s, aeb
             state->brake_time_s = 0.0;
             state->start_speed_mps = speed;
             state->throttle_cut = true;
-            set_braking(state, out);
+            set_braking(state, speed, out);
         } else {
             state->mode = warn ? STATE_WARNING : STATE_STANDBY;
             set_idle(out, state->mode, warn);

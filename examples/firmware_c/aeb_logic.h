@@ -38,7 +38,7 @@ typedef struct {
 typedef struct {
     uint8_t mode;           /* AebState choice: STANDBY, WARNING, BRAKING, HOLD or FAULT */
     double brake_time_s;    /* time since braking started */
-    double start_speed_mps; /* ego speed when braking started (selects the stage) */
+    double start_speed_mps; /* ego speed when braking started (stage if FROM_START_SPEED) */
     double hold_elapsed_s;  /* time spent in HOLD */
     bool throttle_cut;      /* latched when braking starts, released back in STANDBY */
 } aeb_state_t;

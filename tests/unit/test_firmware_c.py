@@ -56,7 +56,18 @@ def _config_value(name: str) -> float:
     return float(int(value.rstrip("u"), 16)) if value.startswith("0x") else float(value)
 
 
+def _config_kmh(name: str) -> float:
+    """A ``#define NAME (x * AEB_KMH_TO_MPS)`` of aeb_config.h, in m/s."""
+    text = CONFIG_H.read_text(encoding="utf-8")
+    match = re.search(rf"^#define {name} \(([0-9.]+) \* AEB_KMH_TO_MPS\)", text, re.MULTILINE)
+    assert match, f"{name} not found as a km/h #define in {CONFIG_H.name}"
+    return float(match.group(1)) * KMH
+
+
 TTC_BRAKE_S = _config_value("AEB_TTC_BRAKE_S")
+SPEED_A_MPS = _config_kmh("AEB_SPEED_A_MPS")
+SPEED_B_MPS = _config_kmh("AEB_SPEED_B_MPS")
+STAGE_FROM_START_SPEED = _config_value("AEB_STAGE_FROM_START_SPEED")
 TTC_WARNING_S = _config_value("AEB_TTC_WARNING_S")
 LEVEL_A = _config_value("AEB_LEVEL_A_MPS2")
 LEVEL_B = _config_value("AEB_LEVEL_B_MPS2")
@@ -166,6 +177,12 @@ SYSTEM_RADAR = _choice(REF, "AEB_BrakeRequest", "ActiveSystem", "Radar")
 SYSTEM_NONE = _choice(REF, "AEB_BrakeRequest", "ActiveSystem", "None")
 CONFIGURED_RADAR = _choice(REF, "AEB_Status", "ConfiguredSystem", "Radar")
 TRIGGER_TTC_RADAR = _choice(REF, "AEB_Status", "AebTrigger", "TtcRadar")
+# |vy| on the DBC grid of VrelLat just below / just above the calibrated threshold AEB_VY_MIN_MPS
+# (the radar frame quantizes the target velocity; a margin of 1 % of a step keeps both sides
+# clear of the strict comparison): 0.5 and 0.6 m/s with the 2 km/h calibration.
+_VY_RES_MPS = float(REF.message(TARGET_SLOT).get_signal_by_name("VrelLat").scale)
+VY_BELOW_MPS = math.floor(VY_MIN_MPS / _VY_RES_MPS - 0.01) * _VY_RES_MPS
+VY_ABOVE_MPS = math.ceil(VY_MIN_MPS / _VY_RES_MPS + 0.01) * _VY_RES_MPS
 TICK_S = REF.cycle_time_s("AEB_BrakeRequest") or 0.0
 STATUS_S = REF.cycle_time_s("AEB_Status") or 0.0
 STEP_US = round(TICK_S * 1e6)
@@ -411,6 +428,63 @@ def test_stage_per_speed(
         assert s["BrakePedalCmd"] == pytest.approx(min(levels[decel] / PEDAL_GAIN, 1.0), abs=0.001)
 
 
+def _stage_changes(run: Run) -> list[tuple[float, str]]:
+    """(time, stage label) of the braking ticks where the stage changes (first one included)."""
+    label = {value: name for name, value in STAGE.items()}
+    changes: list[tuple[float, str]] = []
+    for t, s in run.brake:
+        if braking(s) and (not changes or changes[-1][1] != label[s["AebStage"]]):
+            changes.append((t, label[s["AebStage"]]))
+    return changes
+
+
+def _time_at_speed(sc: Scenario, speed_mps: float) -> float:
+    """When the scripted (decelerating) ego speed falls to ``speed_mps``."""
+    assert sc.decel_from_s is not None
+    return sc.decel_from_s + (sc.ego_speed_mps - speed_mps) / sc.decel_mps2
+
+
+def test_stage_follows_the_current_speed_as_the_ego_slows(firmware: Path) -> None:
+    """AEB_STAGE_FROM_START_SPEED 0 (emulator stage_from_start_speed=False): from 50 km/h the
+    request steps A -> B -> C when the ego speed falls through v_a, then v_b; the 300 ms of
+    Level A are counted from brake start, long over when v_a is crossed, so B follows at once."""
+    assert STAGE_FROM_START_SPEED == 0
+    sc = Scenario(ego_speed_mps=50.0 * KMH, decel_from_s=4.0 - 1.4, duration_s=8.0)
+    changes = _stage_changes(run_firmware(firmware, make_log(sc, Codec())))
+    assert [stage for _, stage in changes] == ["LevelA", "LevelB", "LevelC"]
+    t_brake = changes[0][0]
+    assert _time_at_speed(sc, SPEED_A_MPS) - t_brake > STAGE_A_TIME_S
+    # speed frames every 10 ms, quantized to 0.01 m/s: the step follows within a few ticks
+    assert changes[1][0] == pytest.approx(_time_at_speed(sc, SPEED_A_MPS), abs=3 * TICK_S)
+    assert changes[2][0] == pytest.approx(_time_at_speed(sc, SPEED_B_MPS), abs=3 * TICK_S)
+
+
+def test_level_a_of_the_middle_band_is_timed_from_brake_start(firmware: Path) -> None:
+    """From 42 km/h the speed enters the middle band ~70 ms into braking: Level A continues
+    until 300 ms after brake start (not after entering the band), then B, then C."""
+    sc = Scenario(ego_speed_mps=42.0 * KMH, decel_from_s=4.0 - 1.5, duration_s=8.0)
+    changes = _stage_changes(run_firmware(firmware, make_log(sc, Codec())))
+    assert [stage for _, stage in changes] == ["LevelA", "LevelB", "LevelC"]
+    t_brake = changes[0][0]
+    assert _time_at_speed(sc, SPEED_A_MPS) - t_brake < STAGE_A_TIME_S - 0.1
+    assert changes[1][0] - t_brake == pytest.approx(STAGE_A_TIME_S, abs=1e-6)
+    assert changes[2][0] == pytest.approx(_time_at_speed(sc, SPEED_B_MPS), abs=3 * TICK_S)
+
+
+def test_stage_from_start_speed_build_keeps_the_start_stage(tmp_path: Path) -> None:
+    """AEB_STAGE_FROM_START_SPEED=1: the stage is chosen once, from the speed at brake start."""
+    old = _make(tmp_path / "build", "EXTRA_CPPFLAGS=-DAEB_STAGE_FROM_START_SPEED=1")
+    fast = Scenario(ego_speed_mps=50.0 * KMH, decel_from_s=4.0 - 1.4, duration_s=8.0)
+    assert [st for _, st in _stage_changes(run_firmware(old.binary, make_log(fast, Codec())))] == [
+        "LevelA"
+    ]
+    mid = Scenario(ego_speed_mps=30.0 * KMH, decel_from_s=4.0 - 1.4, duration_s=8.0)
+    assert [st for _, st in _stage_changes(run_firmware(old.binary, make_log(mid, Codec())))] == [
+        "LevelA",
+        "LevelB",
+    ]
+
+
 def test_braking_is_held_to_standstill_then_hold_then_standby(firmware: Path) -> None:
     # the scripted ego starts to slow down after the firmware has started braking
     decel_from_s = 4.0 - 1.4
@@ -439,7 +513,7 @@ def test_braking_is_held_to_standstill_then_hold_then_standby(firmware: Path) ->
     [
         (2.0, False),  # target passes 2 s ahead of the ego: |dTTR| = 2 s > delta
         (-2.0, False),  # target 2 s behind the ego
-        (0.5, True),  # within delta = 1 s: a conflict
+        (0.5, True),  # well within delta: a conflict
     ],
 )
 def test_target_passing_ahead_or_behind(firmware: Path, lead_s: float, brakes: bool) -> None:
@@ -458,7 +532,8 @@ def test_target_passing_ahead_or_behind(firmware: Path, lead_s: float, brakes: b
         (30.0, 30.0, 0.0, True),
         (4.0, 30.0, 0.0, False),  # ego below 5 km/h
         (65.0, 30.0, 0.0, False),  # ego above 60 km/h
-        (30.0, 7.0, 0.0, False),  # |vy| = 1.94 m/s <= 2 m/s
+        (30.0, VY_BELOW_MPS / KMH, 0.0, False),  # |vy| just below AEB_VY_MIN_MPS
+        (30.0, VY_ABOVE_MPS / KMH, 0.0, True),  # |vy| just above AEB_VY_MIN_MPS
         (30.0, 30.0, 35.0, False),  # path at ~41 deg: not orthogonal
         (30.0, 30.0, -25.0, True),  # path at ~130 deg: still orthogonal
     ],
@@ -672,14 +747,24 @@ def test_sigterm_exits_0(firmware: Path) -> None:
 
 
 # --- calibration ----------------------------------------------------------------------------
+def test_vy_threshold_follows_the_emulator_calibration() -> None:
+    """aeb_config.h carries the emulator's calibrated |vy| threshold (2 km/h, not 2 m/s)."""
+    from ecu_emulator.logic.activation import ActivationParams
+
+    assert VY_MIN_MPS == pytest.approx(ActivationParams().target_vy_min_mps, abs=1e-9)
+    assert VY_BELOW_MPS < VY_MIN_MPS < VY_ABOVE_MPS
+    assert VY_ABOVE_MPS - VY_BELOW_MPS == pytest.approx(_VY_RES_MPS)
+
+
 def test_vy_threshold_is_a_compile_time_constant(firmware: Path, tmp_path: Path) -> None:
-    """AEB_VY_MIN_MPS (aeb_config.h) can be overridden at build time: a slow target
-    (|vy| = 1.5 m/s) activates only with the lower threshold."""
-    sc = Scenario(target_speed_mps=1.5, ego_ttr_s=3.0, duration_s=3.0)
-    assert 1.5 <= VY_MIN_MPS
-    assert run_firmware(firmware, make_log(sc, Codec())).first(braking) is None
-    low = _make(tmp_path / "build", "EXTRA_CPPFLAGS=-DAEB_VY_MIN_MPS=0.556")
-    assert run_firmware(low.binary, make_log(sc, Codec())).first(braking) is not None
+    """AEB_VY_MIN_MPS (aeb_config.h) can be overridden at build time: a target with |vy| just
+    above the calibrated threshold activates, and no longer does once the threshold is raised
+    just above its |vy| (the literal 2 m/s reading works the same way)."""
+    sc = Scenario(target_speed_mps=VY_ABOVE_MPS, ego_ttr_s=3.0, duration_s=3.0)
+    assert run_firmware(firmware, make_log(sc, Codec())).first(braking) is not None
+    raised = VY_ABOVE_MPS + _VY_RES_MPS / 2
+    high = _make(tmp_path / "build", f"EXTRA_CPPFLAGS=-DAEB_VY_MIN_MPS={raised!r}")
+    assert run_firmware(high.binary, make_log(sc, Codec())).first(braking) is None
 
 
 # --- same behaviour as the Python ECU emulator --------------------------------------------------
@@ -710,10 +795,21 @@ def _emulator_brake_requests(frames: list[Frame]) -> list[Mapping[str, Any]]:
         Scenario(ego_speed_mps=15.0 * KMH),
         Scenario(ego_speed_mps=50.0 * KMH),
         Scenario(decel_from_s=4.0 - 1.4, duration_s=8.0),  # braking, hold, standby
+        Scenario(ego_speed_mps=50.0 * KMH, decel_from_s=4.0 - 1.4, duration_s=8.0),  # A, B, C
+        Scenario(ego_speed_mps=42.0 * KMH, decel_from_s=4.0 - 1.5, duration_s=8.0),
         Scenario(target_lead_s=2.0),
         Scenario(speed_until_s=4.0 - 1.2),
     ],
-    ids=["30kmh", "15kmh", "50kmh", "hold", "passes-ahead", "speed-lost"],
+    ids=[
+        "30kmh",
+        "15kmh",
+        "50kmh",
+        "hold",
+        "50kmh-slowing",
+        "42kmh-slowing",
+        "passes-ahead",
+        "speed-lost",
+    ],
 )
 def test_same_decisions_as_the_python_emulator(firmware: Path, sc: Scenario) -> None:
     """Tick by tick, the C firmware and the Python emulator agree on everything but the pedal
