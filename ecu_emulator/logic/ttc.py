@@ -62,16 +62,17 @@ class Crossing:
 class TtcParams:
     """Parameters of the TTC block.
 
-    ``δ(v)`` is a piecewise-linear table over ego speed, clamped at its ends. The paper tuned δ
-    as a function of speed against its partner's reference maps but does not publish it.
-    Calibrated (tools/calibrate.py, docs/calibration.md): 1.8 s at every ego speed. The maps
-    only bound δ from below: on the paper's collision course the radar reports the target's
-    front corner, which reaches the ego path ``(L_t/2)/v_t`` before the ego does, so
-    ``ΔTTR = 2.175 m / v_t`` = 1.57 s for a 5 km/h target, and that column is avoided at every
-    ego speed in the open field; δ must exceed 1.57 s (plus radar velocity noise, ~0.1 s) at
-    every ego speed, and nothing in the maps asks for a speed dependence. A larger δ only adds
-    braking for targets that pass well ahead of or behind the ego, which the maps do not test;
-    2.0 s is the smallest round value with a 0.4 s margin over the bound.
+    ``δ(v_ego, v_target) = table(v_ego) + e_t / v_target + e_e / v_ego``: a piecewise-linear
+    table over ego speed, clamped at its ends, plus the time the two vehicles' extents take to
+    pass the crossing point. The paper tuned δ as a function of speed against its partner's
+    reference maps but does not publish it. The maps bound δ from below: on the paper's
+    collision course the radar reports the target's front corner, which reaches the ego path
+    ``(L_t/2)/v_t`` before the ego does (``ΔTTR = 2.175 m / v_t`` = 1.57 s for a 5 km/h
+    target, a column avoided at every ego speed in the open field). A flat 1.8 s satisfied the
+    maps but braked for targets crossing 1.5 s (post-encroachment time) ahead of or behind the
+    ego at 20-60 km/h, which must never brake (nuisance grid); the extent terms give the large
+    δ only to slow vehicles, where the geometry needs it (1.88 s at 5 km/h, about 0.9 s at
+    20/20 km/h, 0.5 s at 60/60 km/h). docs/calibration.md.
     """
 
     delta_speed_points_mps: tuple[float, ...] = (
@@ -80,7 +81,12 @@ class TtcParams:
         40.0 * KMH_TO_MPS,
         60.0 * KMH_TO_MPS,
     )
-    delta_values_s: tuple[float, ...] = (1.8, 1.8, 1.8, 1.8)
+    delta_values_s: tuple[float, ...] = (0.3, 0.3, 0.3, 0.3)
+    #: δ also covers the time the vehicles' extents take to pass (the conflict is a zone, not
+    #: a point): half a vehicle length over the target's speed (the radar reports its nearest
+    #: corner), half a vehicle width over the ego's speed (V2V reports the target's centre).
+    delta_target_extent_m: float = 2.2
+    delta_ego_extent_m: float = 0.9
     #: |sin| of the angle between the two paths below which they count as parallel.
     parallel_sin_tol: float = 1e-6
     #: A vehicle slower than this never reaches the crossing point (no TTR, no TTC).
@@ -127,6 +133,15 @@ def delta_s(ego_speed_mps: float, params: TtcParams) -> float:
     return vals[i] + frac * (vals[i + 1] - vals[i])
 
 
+def conflict_delta_s(ego_speed_mps: float, target_speed_mps: float, params: TtcParams) -> float:
+    """The δ of eq. 5.11: the ego-speed table plus the extent terms (see :class:`TtcParams`)."""
+    return (
+        delta_s(ego_speed_mps, params)
+        + params.delta_target_extent_m / target_speed_mps
+        + params.delta_ego_extent_m / ego_speed_mps
+    )
+
+
 def crossing_point(a: Track, b: Track, parallel_sin_tol: float = 1e-6) -> Crossing | None:
     """Intersection of the straight paths of ``a`` and ``b`` (eq. 5.7-5.8, parametric form).
 
@@ -161,7 +176,8 @@ def ttc_from_ttr(ttr_target_s: float, ttr_ego_s: float, delta: float) -> float |
 def ttc_between(ego: Track, target: Track, params: TtcParams) -> TtcResult | None:
     """TTC of ``target`` against ``ego`` (both in the same frame); ``None`` = no conflict.
 
-    δ is looked up at the ego's speed. A crossing point behind either vehicle is no conflict.
+    δ from the ego speed table plus the extent terms. A crossing point behind either vehicle is
+    no conflict.
     """
     ego_speed = ego.speed_mps
     if ego_speed < params.min_speed_mps or target.speed_mps < params.min_speed_mps:
@@ -172,7 +188,8 @@ def ttc_between(ego: Track, target: Track, params: TtcParams) -> TtcResult | Non
     ttr_ego, ttr_target = cross.ttr_a_s, cross.ttr_b_s  # eq. 5.10, 5.9
     if ttr_ego < 0.0 or ttr_target < 0.0:
         return None
-    ttc = ttc_from_ttr(ttr_target, ttr_ego, delta_s(ego_speed, params))  # eq. 5.11
+    delta = conflict_delta_s(ego_speed, target.speed_mps, params)
+    ttc = ttc_from_ttr(ttr_target, ttr_ego, delta)  # eq. 5.11 (δ with the extent terms)
     if ttc is None:
         return None
     return TtcResult(

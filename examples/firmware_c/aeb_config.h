@@ -47,7 +47,11 @@
 #define AEB_DELTA_TABLE_LEN 4
 #define AEB_DELTA_SPEED_POINTS_MPS                                                      \
     {0.0, 20.0 * AEB_KMH_TO_MPS, 40.0 * AEB_KMH_TO_MPS, 60.0 * AEB_KMH_TO_MPS}
-#define AEB_DELTA_VALUES_S {1.8, 1.8, 1.8, 1.8}
+#define AEB_DELTA_VALUES_S {0.3, 0.3, 0.3, 0.3}
+/* ... plus extent / speed terms: half a vehicle length over the target speed, half a vehicle
+ * width over the ego speed (TtcParams.delta_target_extent_m, delta_ego_extent_m) */
+#define AEB_DELTA_TARGET_EXTENT_M 2.2
+#define AEB_DELTA_EGO_EXTENT_M 0.9
 /* A vehicle slower than this never reaches the crossing point (emulator TtcParams). */
 #define AEB_TTC_MIN_SPEED_MPS 0.1
 /* |sin| of the angle between the paths below which they count as parallel (emulator). */

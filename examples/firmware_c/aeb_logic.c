@@ -107,8 +107,11 @@ bool aeb_radar_ttc(const aeb_radar_object_t *object, double ego_speed_mps, doubl
     if (!isfinite(ttr_ego_s) || !isfinite(ttr_target_s) || ttr_ego_s < 0.0 || ttr_target_s < 0.0) {
         return false; /* crossing point behind a vehicle: no conflict */
     }
-    /* eq. 5.11, TTC with safety margin delta */
-    if (fabs(ttr_target_s - ttr_ego_s) > aeb_delta_s(ego_speed_mps)) {
+    /* eq. 5.11, TTC with safety margin delta: the table plus the time the vehicles' extents take
+     * to pass the crossing point (ecu_emulator/logic/ttc.py) */
+    const double delta_s = aeb_delta_s(ego_speed_mps) + AEB_DELTA_TARGET_EXTENT_M / b_speed +
+                           AEB_DELTA_EGO_EXTENT_M / a_speed;
+    if (fabs(ttr_target_s - ttr_ego_s) > delta_s) {
         return false;
     }
     *ttc_s = ttr_target_s < ttr_ego_s ? ttr_target_s : ttr_ego_s;

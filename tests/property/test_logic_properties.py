@@ -18,7 +18,14 @@ from ecu_emulator.logic.ecu import (
     step,
 )
 from ecu_emulator.logic.enums import ActiveSystem, AebState, FaultFlag, RadarSensor
-from ecu_emulator.logic.ttc import Track, TtcParams, crossing_point, delta_s, ttc_between
+from ecu_emulator.logic.ttc import (
+    Track,
+    TtcParams,
+    conflict_delta_s,
+    crossing_point,
+    delta_s,
+    ttc_between,
+)
 
 KMH = 1.0 / 3.6
 DT = 0.01
@@ -123,7 +130,9 @@ def test_no_braking_when_target_misses_the_conflict_point_by_more_than_delta(
 ) -> None:
     params = EcuParams(system=system)
     ve, vt = ego_kmh * KMH, target_kmh * KMH
-    ttr_target = ttr_ego + (delta_s(ve, params.ttc) + excess) * (1.0 if later else -1.0)
+    ttr_target = ttr_ego + (conflict_delta_s(ve, vt, params.ttc) + excess) * (
+        1.0 if later else -1.0
+    )
     inputs = _miss_scene(params, ve, vt, ttr_ego, ttr_target, angle_deg)
     _, out = step(initial_state(params), inputs, params, DT)
     assert out.decel_request_mps2 == 0.0
@@ -144,7 +153,7 @@ def test_the_same_scenes_brake_when_the_target_is_within_delta(
     """Companion of the property above: its geometry really is a threat inside the δ window."""
     params = EcuParams(system=system)
     ve, vt = ego_kmh * KMH, target_kmh * KMH
-    ttr_target = ttr_ego + inside * delta_s(ve, params.ttc)
+    ttr_target = ttr_ego + inside * conflict_delta_s(ve, vt, params.ttc)
     assume(ttr_target > 1e-3)
     inputs = _miss_scene(params, ve, vt, ttr_ego, ttr_target, angle_deg)
     _, out = step(initial_state(params), inputs, params, DT)

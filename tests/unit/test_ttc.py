@@ -9,6 +9,7 @@ import pytest
 from ecu_emulator.logic.ttc import (
     Track,
     TtcParams,
+    conflict_delta_s,
     crossing_point,
     delta_s,
     ego_front_track,
@@ -21,7 +22,12 @@ from ecu_emulator.logic.ttc import (
 
 KMH = 1.0 / 3.6
 P = TtcParams()
-CONST_HALF = TtcParams(delta_speed_points_mps=(0.0,), delta_values_s=(0.5,))
+CONST_HALF = TtcParams(
+    delta_speed_points_mps=(0.0,),
+    delta_values_s=(0.5,),
+    delta_target_extent_m=0.0,
+    delta_ego_extent_m=0.0,
+)
 
 
 def test_crossing_point_of_orthogonal_paths() -> None:
@@ -136,13 +142,26 @@ def test_delta_table_interpolation(v_kmh: float, expected: float) -> None:
     assert delta_s(v_kmh * KMH, table) == pytest.approx(expected)
 
 
-@pytest.mark.parametrize("v_kmh", [0.0, 5.0, 20.0, 37.0, 60.0, 90.0])
-def test_calibrated_delta_covers_the_slowest_paper_target(v_kmh: float) -> None:
-    """Calibrated δ: 1.8 s at every speed, above the 1.57 s ΔTTR of a 5 km/h target on the
-    paper's collision course ((L/2) / v_t with the radar on the target's front corner), below
-    the 2 s of a target that passes 2 s before or after the ego."""
-    assert delta_s(v_kmh * KMH, P) == pytest.approx(1.8)
-    assert 2.175 / (5.0 * KMH) < delta_s(v_kmh * KMH, P) < 2.0
+def _delta(ego_kmh: float, target_kmh: float) -> float:
+    return conflict_delta_s(ego_kmh * KMH, target_kmh * KMH, P)
+
+
+@pytest.mark.parametrize("ego_kmh", [5.0, 20.0, 37.0, 60.0])
+def test_calibrated_delta_covers_the_slowest_paper_target(ego_kmh: float) -> None:
+    """δ exceeds the 1.57 s ΔTTR of a 5 km/h target on the paper's collision course ((L/2)/v_t
+    with the radar on the target's front corner) plus 0.1 s of radar noise, at every ego speed."""
+    assert _delta(ego_kmh, 5.0) > 2.175 / (5.0 * KMH) + 0.1
+
+
+@pytest.mark.parametrize(
+    ("ego_kmh", "target_kmh"), [(20, 20), (20, 60), (40, 40), (60, 20), (60, 60)]
+)
+def test_calibrated_delta_excludes_targets_crossing_1_5_s_apart(
+    ego_kmh: float, target_kmh: float
+) -> None:
+    """Nuisance: a target clearing the zone 1.5 s (post-encroachment time) ahead or behind has
+    |ΔTTR| of at least 1.5 s; δ stays below that at the nuisance grid's speeds."""
+    assert _delta(ego_kmh, target_kmh) < 1.5
 
 
 def test_radar_ttc_60_60_collision_course() -> None:
