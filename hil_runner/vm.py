@@ -286,11 +286,11 @@ _ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 
 def bzimage_payload(data: bytes) -> bytes | None:
     """The compressed kernel inside a bzImage (boot protocol >= 2.08), or None."""
-    if len(data) < 0x250 or data[0x202:0x206] != b"HdrS":
+    if len(data) < 0x250 or data[0x202:0x206] != b"HdrS":  # dbc-ok: bzImage boot header offsets
         return None
-    setup_sects = data[0x1F1] or 4
-    start = (setup_sects + 1) * 512 + int.from_bytes(data[0x248:0x24C], "little")
-    length = int.from_bytes(data[0x24C:0x250], "little")
+    setup_sects = data[0x1F1] or 4  # dbc-ok
+    start = (setup_sects + 1) * 512 + int.from_bytes(data[0x248:0x24C], "little")  # dbc-ok
+    length = int.from_bytes(data[0x24C:0x250], "little")  # dbc-ok
     payload = data[start : start + length]
     return payload if len(payload) == length and length > 0 else None
 
