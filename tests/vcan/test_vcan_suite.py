@@ -64,7 +64,12 @@ def _decode(path: Path) -> list[str]:
         cwd=ROOT,
     )
     assert proc.returncode == 0, proc.stderr
-    return [re.sub(r"^\([\d.]+\)\s+\S+\s+", "", line) for line in proc.stdout.splitlines()]
+    # the echoed frame line differs only in time, interface and python-can's " R"/" T" marker
+    out = []
+    for line in proc.stdout.splitlines():
+        line = re.sub(r"^\([\d.]+\)\s+\S+\s+", "", line)
+        out.append(re.sub(r"\s+[RT](\s+::)$", r"\1", line))
+    return out
 
 
 def _record(name: str, data: dict) -> None:
