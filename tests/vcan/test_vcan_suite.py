@@ -68,7 +68,7 @@ def _decode(path: Path) -> list[str]:
     out = []
     for line in proc.stdout.splitlines():
         line = re.sub(r"^\([\d.]+\)\s+\S+\s+", "", line)
-        out.append(re.sub(r"\s+[RT](\s+::)$", r"\1", line))
+        out.append(re.sub(r"^(\S+#\S*)\s+[RT](\s+::)", r"\1\2", line))
     return out
 
 
