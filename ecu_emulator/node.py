@@ -100,6 +100,9 @@ class EcuNode:
         self.friction: FrictionEstimate | None = None
         self.ticks = 0
         self.last_tick_s: float | None = None
+        period = codec.cycle_time_s("AEB_BrakeRequest")
+        assert period is not None
+        self.tick_period_s: float = period  # the ECU's output period, from the DBC
         self._timeouts = {
             m.name: self.node_params.timeout_cycles * (m.cycle_time or 100) / 1000.0
             for m in codec.messages
@@ -118,12 +121,6 @@ class EcuNode:
         self._friction_since: float | None = None
         self._friction_ref: float | None = None
         self._abs_active_s = -math.inf
-
-    @property
-    def tick_period_s(self) -> float:
-        period = self.codec.cycle_time_s("AEB_BrakeRequest")
-        assert period is not None
-        return period
 
     # --- receive: decode and store only ------------------------------------------------------
     def on_frame(self, msg: can.Message, now_s: float) -> None:

@@ -88,14 +88,14 @@ def series(truth: dict[str, Any], step_s: float = SERIES_STEP_S) -> dict[str, li
 
     t = np.asarray(truth["t_s"])
     stride = max(1, round(step_s / float(np.median(np.diff(t))))) if t.size > 1 else 1
-    keys = {
-        "t_s": "t_s",
-        "ego_speed_mps": "ego_speed_mps",
-        "ego_front_to_conflict_m": "ego_front_to_conflict_m",
-        "decel_request_mps2": "decel_request_mps2",
-        "brake_pedal_cmd": "brake_pedal_cmd",
-    }
-    out = {k: np.asarray(truth[src])[::stride].round(5).tolist() for k, src in keys.items()}
+    keys = (
+        "t_s",
+        "ego_speed_mps",
+        "ego_front_to_conflict_m",
+        "decel_request_mps2",
+        "brake_pedal_cmd",
+    )
+    out = {k: np.asarray(truth[k])[::stride].round(5).tolist() for k in keys}
     out["ego_decel_mps2"] = (-np.asarray(truth["ego_accel_mps2"])[::stride]).round(5).tolist()
     return out
 

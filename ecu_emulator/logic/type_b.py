@@ -441,17 +441,7 @@ def step_type_b(
             stop_y_m=sy,
             brake_time_s=state.brake_time_s + dt_s,
         )
-        out = TypeBOutputs(
-            request,
-            AebState.BRAKING,
-            AebStage.TYPE_B_PROFILE,
-            AebTrigger.TYPE_B,
-            True,
-            True,
-            d,
-            profile,
-        )
-        return new, out
+        return new, _braking_outputs(request, d, profile)
 
     # STANDBY / WARNING: evaluate the trigger for every conflict, nearest triggering one wins.
     measured = inputs.ego_decel_mps2
@@ -481,17 +471,22 @@ def step_type_b(
         fix_x_m=inputs.ego_front_x_m,
         fix_y_m=inputs.ego_front_y_m,
     )
-    out = TypeBOutputs(
-        request,
+    return new, _braking_outputs(request, d, profile)
+
+
+def _braking_outputs(
+    request_mps2: float, distance_m: float, profile: ExpProfile | None
+) -> TypeBOutputs:
+    return TypeBOutputs(
+        request_mps2,
         AebState.BRAKING,
         AebStage.TYPE_B_PROFILE,
         AebTrigger.TYPE_B,
         True,
         True,
-        d,
+        distance_m,
         profile,
     )
-    return new, out
 
 
 def _hold_outputs() -> TypeBOutputs:
