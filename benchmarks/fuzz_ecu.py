@@ -24,9 +24,9 @@ from pathlib import Path
 import can
 import numpy as np
 
-from dbc.codec import Codec
-from ecu_emulator.logic.enums import AebState
-from ecu_emulator.node import EcuNode, make_params
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.ecu_emulator.logic.enums import AebState
+from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 KINDS = (
     "unknown-id",

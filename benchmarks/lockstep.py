@@ -34,9 +34,9 @@ if str(REPO) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from dbc.codec import Codec  # noqa: E402
-from hil_runner.scenario import Scenario  # noqa: E402
-from hil_runner.trace import read_trace  # noqa: E402
+from aeb_hil.dbc.codec import Codec  # noqa: E402
+from aeb_hil.hil_runner.scenario import Scenario  # noqa: E402
+from aeb_hil.hil_runner.trace import read_trace  # noqa: E402
 
 TICK = "HIL_Tick"
 DONE = "HIL_TickDone"
@@ -49,7 +49,7 @@ def lockstep_scenario() -> Scenario:
 
 
 def timed_run(scenario: Scenario, trace: Path | None = None) -> dict[str, Any]:
-    from hil_runner.sim import run
+    from aeb_hil.hil_runner.sim import run
 
     start = time.perf_counter()
     result = run(scenario, trace=trace)

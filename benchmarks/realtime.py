@@ -2,8 +2,9 @@
 
     python benchmarks/realtime.py [--system radar] [--field open] [--load 0.8] [--trace rt.log]
 
-``aeb-ecu --mode realtime`` and ``aeb-plant --mode realtime`` (as ``python -m ecu_emulator.node``
-and ``python -m plant.node``, the console scripts' modules) are started on a python-can-remote
+``aeb-ecu --mode realtime`` and ``aeb-plant --mode realtime`` (as
+``python -m aeb_hil.ecu_emulator.node`` and ``python -m aeb_hil.plant.node``, the console scripts'
+modules) are started on a python-can-remote
 broker of this project (``hil_runner.transport``, 127.0.0.1); this process records every frame
 (``TraceRecorder``, threaded) from before the first node starts until after the last one ended,
 and, with ``--load``, runs ``benchmarks/loadgen.py`` as a third process for the whole run. The
@@ -36,14 +37,14 @@ if str(REPO) not in sys.path:
 
 import can  # noqa: E402
 
-from hil_runner.trace import (  # noqa: E402
+from aeb_hil.hil_runner.trace import (  # noqa: E402
     TraceRecorder,
     TraceStats,
     read_trace,
     stats_codec,
     trace_stats,
 )
-from hil_runner.transport import BrokerProcess, open_bus  # noqa: E402
+from aeb_hil.hil_runner.transport import BrokerProcess, open_bus  # noqa: E402
 
 LOADGEN = Path(__file__).resolve().parent / "loadgen.py"
 PLANT_STATS = re.compile(
@@ -113,7 +114,7 @@ def node_env() -> dict[str, str]:
     (the runner provisions a random per-run key the same way)."""
     env = dict(os.environ)
     with contextlib.suppress(ImportError):
-        from dbc.secoc import KEY_ENV
+        from aeb_hil.dbc.secoc import KEY_ENV
 
         env.setdefault(KEY_ENV, secrets.token_bytes(16).hex())
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
@@ -198,7 +199,7 @@ def realtime_run(
                 with ecu_log.open("wb") as elog, plant_log.open("wb") as plog:
                     ecu = _start(
                         [
-                            *_module("ecu_emulator.node"),
+                            *_module("aeb_hil.ecu_emulator.node"),
                             "--system",
                             system,
                             "--mode",
@@ -210,7 +211,7 @@ def realtime_run(
                     )
                     plant = _start(
                         [
-                            *_module("plant.node"),
+                            *_module("aeb_hil.plant.node"),
                             "--mode",
                             "realtime",
                             "--scenario",
@@ -272,7 +273,7 @@ def realtime_run(
 
 
 def _dbcs() -> tuple[Path, ...]:
-    from dbc.codec import DEFAULT_DBCS
+    from aeb_hil.dbc.codec import DEFAULT_DBCS
 
     return tuple(DEFAULT_DBCS)
 

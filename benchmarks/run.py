@@ -241,7 +241,7 @@ def _realtime_scenarios() -> list[dict[str, Any]]:
 def _realtime_runs(
     plan: Plan, *, load: float | None, max_runs: int, stepping_s: float, trace_dir: Path
 ) -> list[realtime.RealtimeRun]:
-    from hil_runner.transport import BrokerProcess
+    from aeb_hil.hil_runner.transport import BrokerProcess
 
     runs: list[realtime.RealtimeRun] = []
     total = 0.0
@@ -265,7 +265,7 @@ def _realtime_runs(
 
 def _pooled_periods(runs: Sequence[realtime.RealtimeRun]) -> list[dict[str, Any]]:
     """Per message, the intervals of all runs pooled: p99 deviation from the DBC cycle time."""
-    from dbc.codec import Codec
+    from aeb_hil.dbc.codec import Codec
 
     codec = Codec()
     pooled: dict[str, list[np.ndarray]] = {}

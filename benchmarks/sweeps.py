@@ -23,8 +23,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from hil_runner.scenario import Scenario  # noqa: E402
-from hil_runner.sweep import grid_scenarios, sweep  # noqa: E402
+from aeb_hil.hil_runner.scenario import Scenario  # noqa: E402
+from aeb_hil.hil_runner.sweep import grid_scenarios, sweep  # noqa: E402
 
 PAPER_RUNS = 1008
 

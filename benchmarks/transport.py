@@ -27,8 +27,8 @@ from typing import Any
 
 import can
 
-from dbc.codec import Codec
-from hil_runner.transport import broker_answers, broker_url, ensure_broker, open_bus
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.hil_runner.transport import broker_answers, broker_url, ensure_broker, open_bus
 
 PING = "HIL_Tick"
 PONG = "HIL_TickDone"

@@ -49,13 +49,13 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from ecu_emulator.logic.activation import ActivationParams  # noqa: E402
-from ecu_emulator.logic.ecu import EcuParams  # noqa: E402
-from ecu_emulator.logic.radar_aeb import RadarAebParams  # noqa: E402
-from ecu_emulator.logic.ttc import TtcParams  # noqa: E402
-from hil_runner.scenario import Scenario  # noqa: E402
-from hil_runner.sweep import grid_scenarios, sweep  # noqa: E402
-from plant import world  # noqa: E402
+from aeb_hil.ecu_emulator.logic.activation import ActivationParams  # noqa: E402
+from aeb_hil.ecu_emulator.logic.ecu import EcuParams  # noqa: E402
+from aeb_hil.ecu_emulator.logic.radar_aeb import RadarAebParams  # noqa: E402
+from aeb_hil.ecu_emulator.logic.ttc import TtcParams  # noqa: E402
+from aeb_hil.hil_runner.scenario import Scenario  # noqa: E402
+from aeb_hil.hil_runner.sweep import grid_scenarios, sweep  # noqa: E402
+from aeb_hil.plant import world  # noqa: E402
 from tools.paper_maps import PAPER_MAPS, SPEEDS_KPH, Grid  # noqa: E402
 
 KMH_TO_MPS = 1.0 / 3.6
@@ -145,8 +145,8 @@ class Calibration:
 # --- closed loop -----------------------------------------------------------------------------
 def _install(cal: Calibration) -> None:
     """Worker initializer: run this calibration instead of the defaults (this process only)."""
-    import hil_runner.sim as sim
-    from plant.node import PlantConfig
+    import aeb_hil.hil_runner.sim as sim
+    from aeb_hil.plant.node import PlantConfig
 
     make_params = sim.make_params
     from_scenario = PlantConfig.from_scenario.__func__  # type: ignore[attr-defined]
@@ -165,7 +165,7 @@ def _install(cal: Calibration) -> None:
 
 
 def _run_record(scenario: Scenario) -> Record:
-    from hil_runner.sim import run
+    from aeb_hil.hil_runner.sim import run
 
     return run(scenario).record
 
@@ -294,9 +294,9 @@ _BRAKE_LIMIT_OF_MU_G = 0.96
 
 def _trigger_time(args: tuple[Calibration, str, float, float]) -> float:
     """First radar cycle (s from the start) whose objects give TTC < 1.5 s; inf if none."""
-    from ecu_emulator.logic.ecu import RadarObject, radar_min_ttc
-    from plant import sensors
-    from plant.vehicle import VehicleParams
+    from aeb_hil.ecu_emulator.logic.ecu import RadarObject, radar_min_ttc
+    from aeb_hil.plant import sensors
+    from aeb_hil.plant.vehicle import VehicleParams
 
     cal, field, ego_kph, target_kph = args
     params = cal.apply(EcuParams())
@@ -377,7 +377,7 @@ def _collides(
 
 
 def screen(cal: Calibration, triggers: dict[str, np.ndarray], mu: float = 0.85) -> dict[str, Grid]:
-    from plant.vehicle import VehicleParams
+    from aeb_hil.plant.vehicle import VehicleParams
 
     vp = VehicleParams()
     ve = np.array([e * KMH_TO_MPS for e in SPEEDS_KPH for _ in SPEEDS_KPH])

@@ -1,6 +1,6 @@
 # Example AEB firmware in C: make -C examples/firmware_c  ->  build/aeb_fw
 #
-# Frame packing is generated at build time from dbc/vehicle.dbc by cantools into
+# Frame packing is generated at build time from aeb_hil/dbc/vehicle.dbc by cantools into
 # $(BUILD_DIR)/generated/ (never committed, never hand-written):
 #   vehicle.h/.c       cantools generate_c_source --use-round --node AEB_ECU
 #   vehicle_meta.h     gen_dbc_meta.py: E2EProtected flags and signal min/max
@@ -12,7 +12,7 @@ ifeq ($(origin CC),default)
 CC := gcc
 endif
 BUILD_DIR ?= build
-DBC ?= ../../dbc/vehicle.dbc
+DBC ?= ../../aeb_hil/dbc/vehicle.dbc
 NODE ?= AEB_ECU
 
 GEN_DIR := $(BUILD_DIR)/generated

@@ -6,10 +6,10 @@
  *   make -C examples/firmware_c EXTRA_CPPFLAGS='-DAEB_VY_MIN_MPS=0.556'
  * Sources are given per value. "paper" = /work/shared/reference/intersection-aeb-paper.tex,
  * section "Description of the Setup" (commercial system) and eq. 5.7-5.11; "emulator" = the
- * Python ECU emulator (ecu_emulator/logic), whose documented choices this firmware mirrors.
+ * Python ECU emulator (aeb_hil/ecu_emulator/logic), whose documented choices this firmware mirrors.
  *
  * Wire-level facts (CAN IDs, periods, scalings, VAL_ tables, E2E protection, signal ranges)
- * do NOT live here: they come from dbc/vehicle.dbc through the generated headers.
+ * do NOT live here: they come from aeb_hil/dbc/vehicle.dbc through the generated headers.
  */
 #ifndef AEB_CONFIG_H
 #define AEB_CONFIG_H
@@ -90,7 +90,7 @@
 
 /* --- bus shell ----------------------------------------------------------------------------- */
 #define AEB_TIMEOUT_CYCLES 3          /* an input is stale after 3 of its DBC periods */
-#define AEB_MAX_COUNTER_DELTA 3       /* dbc/codec.py: delta 2..3 = OK_SOME_LOST, more = bad */
+#define AEB_MAX_COUNTER_DELTA 3       /* aeb_hil/dbc/codec.py: delta 2..3 = OK_SOME_LOST, more = bad */
 #define AEB_E2E_FAULT_HOLD_S 0.5      /* FaultFlags.E2E stays set this long (emulator node) */
 
 /* FaultFlags bits: DBC comment of AEB_Status.FaultFlags ("Bit 0 speed, 1 IMU, 2 radar,

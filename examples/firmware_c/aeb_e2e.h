@@ -1,7 +1,7 @@
 /*
  * aeb_e2e.h - end-to-end protection of the bus contract (no I/O).
  *
- * The same scheme as dbc/codec.py: CRC-8 SAE J1850 (AUTOSAR Crc_CalculateCRC8: polynomial
+ * The same scheme as aeb_hil/dbc/codec.py: CRC-8 SAE J1850 (AUTOSAR Crc_CalculateCRC8: polynomial
  * 0x1D, initial value 0xFF, final XOR 0xFF) over the data ID (the 11-bit frame ID as two
  * bytes, little endian) followed by payload bytes 1..7; the CRC is signal Checksum (byte 0).
  * AliveCounter (low nibble of byte 1) is +1 mod 16 per transmission. On receive, per frame
@@ -47,6 +47,6 @@ aeb_e2e_status_t aeb_e2e_check_counter(aeb_e2e_rx_t *rx, uint8_t counter, unsign
                                        unsigned *gap);
 
 bool aeb_e2e_status_fresh(aeb_e2e_status_t status);
-const char *aeb_e2e_status_name(aeb_e2e_status_t status); /* dbc/codec.py E2EStatus values */
+const char *aeb_e2e_status_name(aeb_e2e_status_t status); /* aeb_hil/dbc/codec.py E2EStatus values */
 
 #endif /* AEB_E2E_H */

@@ -5,7 +5,7 @@
  *   activation criteria -> crossing-point TTC per radar object (paper eq. 5.7-5.11, min over
  *   objects) -> trigger (brake TTC < 1.5 s, warning TTC < 2.5 s) -> velocity-staged braking
  *   state machine -> feed-forward brake pedal command.
- * Enumerated outputs carry the VAL_ values of dbc/vehicle.dbc (generated *_CHOICE macros).
+ * Enumerated outputs carry the VAL_ values of aeb_hil/dbc/vehicle.dbc (generated *_CHOICE macros).
  * Calibration: aeb_config.h. Units: SI, in every name.
  */
 #ifndef AEB_LOGIC_H

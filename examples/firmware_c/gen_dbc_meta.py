@@ -4,7 +4,7 @@ cantools generates pack/unpack, frame IDs, lengths, cycle times and ``VAL_`` cho
 the ``E2EProtected`` attribute nor signal minimum/maximum as constants. This script reads them
 from the same DBC, for the messages the given node sends or receives, and checks the layout
 the firmware's E2E code relies on (``Checksum`` = byte 0, ``AliveCounter`` = low nibble of
-byte 1, the layout ``dbc/codec.py`` assumes as well).
+byte 1, the layout ``aeb_hil/dbc/codec.py`` assumes as well).
 
 Usage (run by the Makefile): ``python gen_dbc_meta.py DBC NODE OUT_HEADER``.
 """
@@ -21,7 +21,7 @@ from cantools.database.can.c_source import camel_to_snake_case
 
 CHECKSUM_SIGNAL = "Checksum"
 COUNTER_SIGNAL = "AliveCounter"
-# (start bit, length) of the E2E fields, little endian (dbc/codec.py: CRC in byte 0, 4-bit
+# (start bit, length) of the E2E fields, little endian (aeb_hil/dbc/codec.py: CRC in byte 0, 4-bit
 # counter in the low nibble of byte 1)
 E2E_LAYOUT = {CHECKSUM_SIGNAL: (0, 8), COUNTER_SIGNAL: (8, 4)}
 

@@ -11,9 +11,9 @@ import can
 import cantools
 import pytest
 
-from dbc.codec import VEHICLE_DBC, Codec
-from ecu_emulator.logic.enums import AebState, FaultFlag
-from ecu_emulator.node import EcuNode, make_params
+from aeb_hil.dbc.codec import VEHICLE_DBC, Codec
+from aeb_hil.ecu_emulator.logic.enums import AebState, FaultFlag
+from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 EGO_MPS = 40 / 3.6
 TARGET_MPS = 30 / 3.6

@@ -9,8 +9,8 @@ import can
 import numpy as np
 import pytest
 
-from dbc.codec import Codec
-from plant.node import PlantConfig, PlantNode
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.plant.node import PlantConfig, PlantNode
 
 BRAKE_ON_S = 1.0
 SIM_S = 3.0

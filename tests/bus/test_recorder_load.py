@@ -28,11 +28,11 @@ from pathlib import Path
 
 import pytest
 
-from dbc.codec import Codec
-from hil_runner.scenario import Scenario
-from hil_runner.trace import TraceRecorder, read_trace, stats_codec, trace_stats
-from hil_runner.transport import BrokerProcess, BusConfig, open_bus
-from plant.node import PlantConfig
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.hil_runner.scenario import Scenario
+from aeb_hil.hil_runner.trace import TraceRecorder, read_trace, stats_codec, trace_stats
+from aeb_hil.hil_runner.transport import BrokerProcess, BusConfig, open_bus
+from aeb_hil.plant.node import PlantConfig
 
 REPO = Path(__file__).resolve().parents[2]
 LOADGEN = REPO / "benchmarks" / "loadgen.py"
@@ -90,7 +90,7 @@ def _stop_generator(proc: subprocess.Popen[str]) -> dict[str, object]:
 def test_recorder_keeps_every_frame_at_80_percent_load(
     broker: BrokerProcess, tmp_path: Path
 ) -> None:
-    from hil_runner.sim import run
+    from aeb_hil.hil_runner.sim import run
 
     trace = tmp_path / "load.log"
     config = BusConfig({"interface": "remote", "channel": broker.url}, origin="arguments")

@@ -12,10 +12,16 @@ from pathlib import Path
 import can
 import pytest
 
-from dbc.codec import VEHICLE_DBC, Codec
-from hil_runner.busload import frame_bits_worst_case
-from hil_runner.cli import main
-from hil_runner.trace import TRACE_SUFFIXES, TraceRecorder, read_trace, stats_codec, trace_stats
+from aeb_hil.dbc.codec import VEHICLE_DBC, Codec
+from aeb_hil.hil_runner.busload import frame_bits_worst_case
+from aeb_hil.hil_runner.cli import main
+from aeb_hil.hil_runner.trace import (
+    TRACE_SUFFIXES,
+    TraceRecorder,
+    read_trace,
+    stats_codec,
+    trace_stats,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 T0_S = 1_700_000_000.0

@@ -10,10 +10,10 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from dbc.codec import Codec
-from dbc.secoc import AuthTarget, SecOcSender
-from ecu_emulator.logic.enums import AebState
-from ecu_emulator.node import EcuNode, make_params
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.dbc.secoc import AuthTarget, SecOcSender
+from aeb_hil.ecu_emulator.logic.enums import AebState
+from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 KEY = bytes.fromhex("00112233445566778899aabbccddeeff")
 EGO_MPS = 50 / 3.6

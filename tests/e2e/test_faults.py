@@ -8,8 +8,8 @@ import sys
 
 import pytest
 
-from hil_runner.scenario import Scenario
-from hil_runner.sweep import FAULTS, grid_scenarios, sweep
+from aeb_hil.hil_runner.scenario import Scenario
+from aeb_hil.hil_runner.sweep import FAULTS, grid_scenarios, sweep
 
 pytestmark = pytest.mark.slow
 
@@ -48,7 +48,7 @@ def test_fault_table_reports_what_the_ecu_saw() -> None:
 @pytest.mark.parametrize("node", ["ecu", "plant"])
 def test_a_killed_process_ends_the_run_within_a_second(node: str) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "hil_runner.cli", "run", "--kill", f"{node}@1.5"],
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", "run", "--kill", f"{node}@1.5"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -59,14 +59,14 @@ def test_a_killed_process_ends_the_run_within_a_second(node: str) -> None:
     detected = re.search(r"detected ([\d.]+) s later", proc.stderr)
     assert detected and float(detected.group(1)) < 1.0
     orphans = subprocess.run(
-        ["pgrep", "-f", "plant.node|ecu_emulator.node"], capture_output=True, text=True
+        ["pgrep", "-f", "aeb_hil.plant.node|ecu_emulator.node"], capture_output=True, text=True
     )
     assert orphans.stdout.strip() == ""
 
 
 def test_kill_needs_separate_processes() -> None:
-    from hil_runner.errors import HilError
-    from hil_runner.sim import run
+    from aeb_hil.hil_runner.errors import HilError
+    from aeb_hil.hil_runner.sim import run
 
     with pytest.raises(HilError, match="--kill needs"):
         run(Scenario(mode="inprocess"), kill="ecu@1")

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from hil_runner.scenario import Scenario
-from hil_runner.sim import run
+from aeb_hil.hil_runner.scenario import Scenario
+from aeb_hil.hil_runner.sim import run
 
 pytestmark = pytest.mark.slow
 
@@ -51,7 +51,7 @@ def test_inprocess_and_lockstep_compute_the_same_numbers(system: str) -> None:
 
 def _hil(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "hil_runner.cli", *args],
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -70,7 +70,7 @@ def test_main_job_lockstep_with_trace_that_decodes(tmp_path: Path) -> None:
     lines = trace.read_text().splitlines()
     assert len(lines) > 5000
     decoded = subprocess.run(
-        [sys.executable, "-m", "cantools", "decode", "dbc/vehicle.dbc"],
+        [sys.executable, "-m", "cantools", "decode", "aeb_hil/dbc/vehicle.dbc"],
         input="\n".join(lines[:400]) + "\n",
         capture_output=True,
         text=True,

@@ -23,10 +23,10 @@ from typing import Any
 
 import pytest
 
-import ecu_emulator.logic.ecu as ecu_logic
-from hil_runner.scenario import Scenario
-from hil_runner.sim import run
-from hil_runner.sweep import grid_scenarios, sweep
+import aeb_hil.ecu_emulator.logic.ecu as ecu_logic
+from aeb_hil.hil_runner.scenario import Scenario
+from aeb_hil.hil_runner.sim import run
+from aeb_hil.hil_runner.sweep import grid_scenarios, sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:

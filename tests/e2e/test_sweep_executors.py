@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from hil_runner.scenario import Scenario
-from hil_runner.sweep import grid_scenarios, summarise, sweep
+from aeb_hil.hil_runner.scenario import Scenario
+from aeb_hil.hil_runner.sweep import grid_scenarios, summarise, sweep
 
 pytestmark = pytest.mark.slow
 
@@ -46,7 +46,7 @@ def test_ray_without_ray_installed_is_a_clear_error() -> None:
     try:
         import ray  # noqa: F401
     except ImportError:
-        from hil_runner.errors import HilError
+        from aeb_hil.hil_runner.errors import HilError
 
         with pytest.raises(HilError, match="pip install ray"):
             sweep(_scenarios()[:1], executor="ray")
@@ -74,7 +74,7 @@ def test_sweep_cli_writes_json_and_plot(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "hil_runner.cli",
+            "aeb_hil.hil_runner.cli",
             "sweep",
             "--grid",
             "paper",

@@ -14,10 +14,10 @@ from pathlib import Path
 import can
 import pytest
 
-from dbc.codec import Codec
-from hil_runner.cli import main
-from hil_runner.trace import TraceRecorder, read_trace
-from hil_runner.transport import BrokerProcess, ensure_broker, open_bus
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.hil_runner.cli import main
+from aeb_hil.hil_runner.trace import TraceRecorder, read_trace
+from aeb_hil.hil_runner.transport import BrokerProcess, ensure_broker, open_bus
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "tests" / "fixtures" / "sample.log"
@@ -147,7 +147,7 @@ def test_bad_input_from_a_real_process(tmp_path: Path) -> None:
     shutil.copy(SAMPLE, truncated)
     _truncate(truncated, keep=0.5)
     result = subprocess.run(
-        [sys.executable, "-m", "hil_runner.cli", "trace", "decode", str(truncated)],
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", "trace", "decode", str(truncated)],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -167,7 +167,7 @@ def broker() -> Iterator[BrokerProcess]:
 
 
 def _start_recorder(path: Path, url: str, *extra: str) -> subprocess.Popen[str]:
-    argv = [sys.executable, "-m", "hil_runner.cli", "trace", "record", str(path)]
+    argv = [sys.executable, "-m", "aeb_hil.hil_runner.cli", "trace", "record", str(path)]
     proc = subprocess.Popen(
         [*argv, "-i", "remote", "-c", url, *extra],
         stdout=subprocess.PIPE,

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import pytest
 
-from hil_runner.cli import main
-from hil_runner.transport import BrokerProcess, broker_answers, ensure_broker, session_env
+from aeb_hil.hil_runner.cli import main
+from aeb_hil.hil_runner.transport import BrokerProcess, broker_answers, ensure_broker, session_env
 
 FRAMES = 1000
 REPO = Path(__file__).resolve().parents[2]
@@ -31,8 +31,8 @@ PEER = textwrap.dedent(
     """
     import json, queue, sys, time
     import can
-    from dbc.codec import Codec
-    from hil_runner.transport import bus_config_from_args, open_bus
+    from aeb_hil.dbc.codec import Codec
+    from aeb_hil.hil_runner.transport import bus_config_from_args, open_bus
 
     own, other, frames = sys.argv[1], sys.argv[2], int(sys.argv[3])
     DATA, END, FIN = 0, 1, 2  # RunId of data frames, end of data, finish
@@ -143,7 +143,7 @@ def _free_port() -> int:
 def test_hil_bus_runs_in_the_foreground_until_stopped(capsys: pytest.CaptureFixture[str]) -> None:
     port = _free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hil_runner.cli", "bus", "--port", str(port)],
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", "bus", "--port", str(port)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import pytest
 
-from hil_runner import vm
-from hil_runner.errors import HilError
+from aeb_hil.hil_runner import vm
+from aeb_hil.hil_runner.errors import HilError
 
 REPO = Path(__file__).resolve().parents[2]
-HIL = [sys.executable, "-m", "hil_runner.cli"]
+HIL = [sys.executable, "-m", "aeb_hil.hil_runner.cli"]
 FRAMES = 100
 QEMU_SEEN_TIMEOUT_S = 30.0  # time to see QEMU start (Python start-up plus initramfs build)
 RUN_TIMEOUT_S = 120.0  # generous bound for one small guest run under TCG

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc.codec import CHECKSUM_SIGNAL, COUNTER_SIGNAL, DEFAULT_DBCS, Codec, DbcError
+from aeb_hil.dbc.codec import CHECKSUM_SIGNAL, COUNTER_SIGNAL, DEFAULT_DBCS, Codec, DbcError
 
 CODEC = Codec()
 RX = Codec()

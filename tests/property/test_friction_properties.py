@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu_emulator.friction import (
+from aeb_hil.ecu_emulator.friction import (
     FrictionEstimate,
     FrictionEstimator,
     FrictionEstimatorParams,

@@ -7,8 +7,8 @@ import math
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from ecu_emulator.logic.activation import ActivationParams
-from ecu_emulator.logic.ecu import (
+from aeb_hil.ecu_emulator.logic.activation import ActivationParams
+from aeb_hil.ecu_emulator.logic.ecu import (
     EcuInputs,
     EcuParams,
     EgoGnss,
@@ -17,8 +17,8 @@ from ecu_emulator.logic.ecu import (
     initial_state,
     step,
 )
-from ecu_emulator.logic.enums import ActiveSystem, AebState, FaultFlag, RadarSensor
-from ecu_emulator.logic.ttc import (
+from aeb_hil.ecu_emulator.logic.enums import ActiveSystem, AebState, FaultFlag, RadarSensor
+from aeb_hil.ecu_emulator.logic.ttc import (
     Track,
     TtcParams,
     conflict_delta_s,
@@ -327,8 +327,8 @@ def test_requests_within_ranges_on_a_closed_loop_crossing(
 def test_braking_distance_upper_bound_holds(
     speed_mps: float, mu: float, dead_time_s: float, tau_s: float
 ) -> None:
-    from ecu_emulator.logic.radar_aeb import RadarAebParams
-    from ecu_emulator.logic.type_a import (
+    from aeb_hil.ecu_emulator.logic.radar_aeb import RadarAebParams
+    from aeb_hil.ecu_emulator.logic.type_a import (
         TypeAParams,
         braking_distance_m,
         braking_distance_upper_bound_m,

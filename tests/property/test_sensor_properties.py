@@ -10,8 +10,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ecu_emulator.logic.enums import RadarSensor
-from plant.geometry import (
+from aeb_hil.ecu_emulator.logic.enums import RadarSensor
+from aeb_hil.plant.geometry import (
     Pose,
     Vec2,
     point_in_polygon,
@@ -19,7 +19,7 @@ from plant.geometry import (
     rectangle_corners,
     segment_penetration_m,
 )
-from plant.sensors import (
+from aeb_hil.plant.sensors import (
     CyberTyreParams,
     GnssMode,
     GnssParams,
@@ -38,7 +38,7 @@ from plant.sensors import (
     radar_visible_point,
     wheel_speeds_measure,
 )
-from plant.world import Field, IntersectionParams, line_of_sight
+from aeb_hil.plant.world import Field, IntersectionParams, line_of_sight
 
 SETTINGS = settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 TOL = 1e-7

@@ -8,8 +8,8 @@ import math
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant import vehicle
-from plant.vehicle import VehicleInputs, VehicleParams
+from aeb_hil.plant import vehicle
+from aeb_hil.plant.vehicle import VehicleInputs, VehicleParams
 
 DT_S = 0.001
 PARAMS = VehicleParams()

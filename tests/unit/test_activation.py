@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from ecu_emulator.logic.activation import (
+from aeb_hil.ecu_emulator.logic.activation import (
     VY_MIN_KMH_READING_MPS,
     VY_MIN_PAPER_MPS,
     ActivationParams,

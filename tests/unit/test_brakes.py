@@ -10,8 +10,15 @@ from typing import Any
 
 import pytest
 
-from plant import brakes
-from plant.brakes import ABS_APPLY, ABS_DUMP, ABS_HOLD, ABS_PASSIVE, BrakeInputs, BrakeParams
+from aeb_hil.plant import brakes
+from aeb_hil.plant.brakes import (
+    ABS_APPLY,
+    ABS_DUMP,
+    ABS_HOLD,
+    ABS_PASSIVE,
+    BrakeInputs,
+    BrakeParams,
+)
 
 DT_S = 0.001
 PARAMS = BrakeParams()

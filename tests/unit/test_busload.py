@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from dbc.codec import BITRATE_BPS, HIL_DBC, VEHICLE_DBC, load_database
-from hil_runner.busload import MAX_BUS_LOAD, dbc_load, frame_bits_worst_case
-from hil_runner.cli import main
+from aeb_hil.dbc.codec import BITRATE_BPS, HIL_DBC, VEHICLE_DBC, load_database
+from aeb_hil.hil_runner.busload import MAX_BUS_LOAD, dbc_load, frame_bits_worst_case
+from aeb_hil.hil_runner.cli import main
 
 
 def _by_fields(dlc: int) -> int:

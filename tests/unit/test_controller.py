@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
+from aeb_hil.ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
 
 G = 9.81
 PAPER_FORM = ControllerParams(

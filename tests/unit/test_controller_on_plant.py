@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
-from plant import vehicle
-from plant.vehicle import VehicleInputs, VehicleParams
+from aeb_hil.ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
+from aeb_hil.plant import vehicle
+from aeb_hil.plant.vehicle import VehicleInputs, VehicleParams
 
 IMU_BIAS_MPS2 = 0.05  # the plant's IMU model: constant bias plus white noise
 IMU_SIGMA_MPS2 = 0.05

@@ -10,8 +10,8 @@ import canmatrix.formats
 import cantools
 import pytest
 
-from dbc import generate
-from dbc.codec import (
+from aeb_hil.dbc import generate
+from aeb_hil.dbc.codec import (
     DEFAULT_DBCS,
     HIL_DBC,
     VEHICLE_DBC,
@@ -22,7 +22,7 @@ from dbc.codec import (
     crc8_sae_j1850,
     load_database,
 )
-from ecu_emulator.logic import enums
+from aeb_hil.ecu_emulator.logic import enums
 
 
 @pytest.fixture

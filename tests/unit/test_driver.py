@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from plant import driver, vehicle
-from plant.driver import DriverInputs, DriverParams
+from aeb_hil.plant import driver, vehicle
+from aeb_hil.plant.driver import DriverInputs, DriverParams
 
 DT_S = 0.001
 PARAMS = DriverParams(set_speed_mps=15.0)

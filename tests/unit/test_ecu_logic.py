@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from ecu_emulator.logic.ecu import (
+from aeb_hil.ecu_emulator.logic.ecu import (
     EcuInputs,
     EcuOutputs,
     EcuParams,
@@ -17,7 +17,7 @@ from ecu_emulator.logic.ecu import (
     initial_state,
     step,
 )
-from ecu_emulator.logic.enums import (
+from aeb_hil.ecu_emulator.logic.enums import (
     ActiveSystem,
     AebStage,
     AebState,
@@ -25,8 +25,8 @@ from ecu_emulator.logic.enums import (
     FaultFlag,
     RadarSensor,
 )
-from ecu_emulator.logic.merge import FunctionRequest, merge_requests
-from ecu_emulator.logic.type_a import braking_distance_m
+from aeb_hil.ecu_emulator.logic.merge import FunctionRequest, merge_requests
+from aeb_hil.ecu_emulator.logic.type_a import braking_distance_m
 
 KMH = 1.0 / 3.6
 DT = 0.01

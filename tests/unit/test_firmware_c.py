@@ -1,6 +1,7 @@
 """The example AEB firmware in C (examples/firmware_c), run in its host test mode.
 
-The firmware is built with make (cantools generates its frame packing from dbc/vehicle.dbc), then
+The firmware is built with make (cantools generates its frame packing from
+aeb_hil/dbc/vehicle.dbc), then
 fed candump -L logs made here with :class:`dbc.codec.Codec` (valid E2E) through
 ``aeb_fw --stdio``, which uses the log timestamps as its clock. Its output frames are decoded with
 a fresh ``Codec``: every one must pass the CRC and counter checks. Scenarios are open loop: the
@@ -27,7 +28,7 @@ from typing import Any, cast
 import can
 import pytest
 
-from dbc.codec import Codec, E2EStatus, e2e_checksum
+from aeb_hil.dbc.codec import Codec, E2EStatus, e2e_checksum
 
 ROOT = Path(__file__).resolve().parents[2]
 FW_DIR = ROOT / "examples" / "firmware_c"
@@ -749,7 +750,7 @@ def test_sigterm_exits_0(firmware: Path) -> None:
 # --- calibration ----------------------------------------------------------------------------
 def test_vy_threshold_follows_the_emulator_calibration() -> None:
     """aeb_config.h carries the emulator's calibrated |vy| threshold (2 km/h, not 2 m/s)."""
-    from ecu_emulator.logic.activation import ActivationParams
+    from aeb_hil.ecu_emulator.logic.activation import ActivationParams
 
     assert VY_MIN_MPS == pytest.approx(ActivationParams().target_vy_min_mps, abs=1e-9)
     assert VY_BELOW_MPS < VY_MIN_MPS < VY_ABOVE_MPS
@@ -770,7 +771,7 @@ def test_vy_threshold_is_a_compile_time_constant(firmware: Path, tmp_path: Path)
 # --- same behaviour as the Python ECU emulator --------------------------------------------------
 def _emulator_brake_requests(frames: list[Frame]) -> list[Mapping[str, Any]]:
     """The Python emulator (ecu_emulator.node, system radar) on the same log and tick grid."""
-    from ecu_emulator.node import EcuNode, make_params
+    from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
     node = EcuNode(None, Codec(), make_params("radar"))
     rx = Codec()

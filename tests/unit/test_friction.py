@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ecu_emulator.friction import (
+from aeb_hil.ecu_emulator.friction import (
     DRY_ASPHALT,
     WET_ASPHALT,
     BurckhardtCurve,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from plant.geometry import (
+from aeb_hil.plant.geometry import (
     Pose,
     closest_point_on_segment,
     ego_to_global,

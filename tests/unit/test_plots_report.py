@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from hil_runner.errors import HilError
-from hil_runner.plots import (
+from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.hil_runner.plots import (
     AVOIDED,
     COLLISION,
     NO_RESULT,
@@ -24,7 +24,7 @@ from hil_runner.plots import (
     sweep_figure,
     sweep_figures,
 )
-from hil_runner.report import render_report, write_report
+from aeb_hil.hil_runner.report import render_report, write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 G_MPS2 = 9.80665
@@ -401,10 +401,10 @@ def test_no_input_files():
 # ------------------------------------------------------------------------------------------- CLI
 def test_cli_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
     pytest.importorskip(
-        "hil_runner.transport",
-        reason="hil_runner.commands.register needs hil_runner.transport, not written yet",
+        "aeb_hil.hil_runner.transport",
+        reason="aeb_hil.hil_runner.commands.register needs hil_runner.transport, not written yet",
     )
-    from hil_runner.cli import main
+    from aeb_hil.hil_runner.cli import main
 
     run_path = write_json(tmp_path / "run.json", synthetic_run())
     out = tmp_path / "r.html"

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
-from ecu_emulator.logic.radar_aeb import (
+from aeb_hil.ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from aeb_hil.ecu_emulator.logic.radar_aeb import (
     RadarAebParams,
     StagedInputs,
     StagedState,

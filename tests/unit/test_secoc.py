@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from dbc.secoc import (
+from aeb_hil.dbc.secoc import (
     FRESHNESS_BITS,
     KEY_ENV,
     AuthStatus,

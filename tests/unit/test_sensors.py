@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from ecu_emulator.logic.enums import RadarSensor, TyreStatus
-from plant.geometry import Pose, global_to_ego
-from plant.sensors import (
+from aeb_hil.ecu_emulator.logic.enums import RadarSensor, TyreStatus
+from aeb_hil.plant.geometry import Pose, global_to_ego
+from aeb_hil.plant.sensors import (
     DEFAULT_RADARS,
     PAPER_GNSS_TERMS,
     CyberTyreParams,
@@ -42,7 +42,7 @@ from plant.sensors import (
     v2v_message,
     wheel_speeds_measure,
 )
-from plant.world import Field, IntersectionParams
+from aeb_hil.plant.world import Field, IntersectionParams
 
 OPEN = IntersectionParams(field=Field.OPEN)
 # the corner of the paper's sketch (-7, -3.5): the occlusion tables below are built for it

@@ -10,9 +10,9 @@ from pathlib import Path
 import can
 import pytest
 
-from dbc.codec import DEFAULT_DBCS, Codec
-from hil_runner.cli import main
-from hil_runner.trace import (
+from aeb_hil.dbc.codec import DEFAULT_DBCS, Codec
+from aeb_hil.hil_runner.cli import main
+from aeb_hil.hil_runner.trace import (
     PERIOD_TOLERANCE,
     EcuStats,
     MessageStats,

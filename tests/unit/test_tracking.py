@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecu_emulator.logic.enums import RadarSensor
-from ecu_emulator.logic.tracking import Observation, TrackerParams, TrackerState, update_tracks
+from aeb_hil.ecu_emulator.logic.enums import RadarSensor
+from aeb_hil.ecu_emulator.logic.tracking import (
+    Observation,
+    TrackerParams,
+    TrackerState,
+    update_tracks,
+)
 
 P = TrackerParams()
 

@@ -12,10 +12,10 @@ import can
 import can.util
 import pytest
 
-from hil_runner import transport
-from hil_runner.cli import main
-from hil_runner.errors import HilError
-from hil_runner.transport import (
+from aeb_hil.hil_runner import transport
+from aeb_hil.hil_runner.cli import main
+from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.hil_runner.transport import (
     BusConfig,
     add_bus_arguments,
     broker_answers,

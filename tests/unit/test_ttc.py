@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from ecu_emulator.logic.ttc import (
+from aeb_hil.ecu_emulator.logic.ttc import (
     Track,
     TtcParams,
     conflict_delta_s,

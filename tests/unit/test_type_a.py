@@ -7,9 +7,9 @@ from itertools import pairwise
 
 import pytest
 
-from ecu_emulator.logic.enums import AebTrigger
-from ecu_emulator.logic.radar_aeb import RadarAebParams
-from ecu_emulator.logic.type_a import (
+from aeb_hil.ecu_emulator.logic.enums import AebTrigger
+from aeb_hil.ecu_emulator.logic.radar_aeb import RadarAebParams
+from aeb_hil.ecu_emulator.logic.type_a import (
     TypeAParams,
     braking_distance_m,
     braking_distance_triggered,

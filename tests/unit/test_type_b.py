@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
-from ecu_emulator.logic.type_b import (
+from aeb_hil.ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from aeb_hil.ecu_emulator.logic.type_b import (
     TypeBConflict,
     TypeBInputs,
     TypeBParams,

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from plant import tyre
-from plant.tyre import TyreParams
+from aeb_hil.plant import tyre
+from aeb_hil.plant.tyre import TyreParams
 
 
 def test_dry_asphalt_coefficients_are_burckhardts() -> None:

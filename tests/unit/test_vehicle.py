@@ -21,9 +21,9 @@ from typing import Any
 
 import pytest
 
-from plant import driver, tyre, vehicle
-from plant.brakes import ABS_DUMP
-from plant.vehicle import VehicleInputs, VehicleParams, VehicleState
+from aeb_hil.plant import driver, tyre, vehicle
+from aeb_hil.plant.brakes import ABS_DUMP
+from aeb_hil.plant.vehicle import VehicleInputs, VehicleParams, VehicleState
 
 DT_S = 0.001
 PARAMS = VehicleParams()

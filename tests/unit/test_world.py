@@ -7,8 +7,14 @@ import math
 
 import pytest
 
-from plant.geometry import Pose, front_center, point_in_polygon, rectangle_gap_m, rectangles_overlap
-from plant.world import (
+from aeb_hil.plant.geometry import (
+    Pose,
+    front_center,
+    point_in_polygon,
+    rectangle_gap_m,
+    rectangles_overlap,
+)
+from aeb_hil.plant.world import (
     DEFAULT_BUILDING_CORNER_X_M,
     DEFAULT_BUILDING_CORNER_Y_M,
     Field,

@@ -35,7 +35,7 @@ OUT = Path(os.environ.get("AEB_HIL_VM_OUT", "")) if os.environ.get("AEB_HIL_VM_O
 
 def _hil(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "hil_runner.cli", *args],
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -56,7 +56,7 @@ def _frames(path: Path) -> list[str]:
 def _decode(path: Path) -> list[str]:
     """cantools decode of a candump -L file, timestamps and interface names stripped."""
     proc = subprocess.run(
-        [sys.executable, "-m", "cantools", "decode", "dbc/vehicle.dbc"],
+        [sys.executable, "-m", "cantools", "decode", "aeb_hil/dbc/vehicle.dbc"],
         stdin=path.open(),
         capture_output=True,
         text=True,
@@ -177,7 +177,7 @@ def test_firmware_killed_mid_run_is_reported_without_a_hang() -> None:
         [
             sys.executable,
             "-m",
-            "hil_runner.cli",
+            "aeb_hil.hil_runner.cli",
             "run",
             "--mode",
             "realtime",
@@ -205,7 +205,7 @@ def test_firmware_killed_mid_run_is_reported_without_a_hang() -> None:
     try:
         # wait until the plant is stepping (its process exists and the firmware answers)
         deadline = time.monotonic() + 400
-        while subprocess.run(["pgrep", "-f", "plant.node"], capture_output=True).returncode:
+        while subprocess.run(["pgrep", "-f", "aeb_hil.plant.node"], capture_output=True).returncode:
             assert time.monotonic() < deadline, "the plant never started"
             time.sleep(0.2)
         time.sleep(3.0)
@@ -219,7 +219,9 @@ def test_firmware_killed_mid_run_is_reported_without_a_hang() -> None:
     assert run.returncode != 0
     assert stderr.startswith("error: ") and "DUT process exited" in stderr, stderr
     assert detected_s < 15  # python start-up under emulation dominates; the poll is 50 ms
-    leftover = subprocess.run(["pgrep", "-f", "plant.node|aeb_fw"], capture_output=True, text=True)
+    leftover = subprocess.run(
+        ["pgrep", "-f", "aeb_hil.plant.node|aeb_fw"], capture_output=True, text=True
+    )
     assert leftover.stdout.strip() == ""
     _record(
         "vcan-firmware-killed",

@@ -1,0 +1,585 @@
+"""Friction estimation in the ECU: Kalman slip estimator, tyre-force estimator, μ identification.
+
+The paper (sec. "Sensor configuration", Pirelli Cyber Tyre) describes the friction-identification
+chain as "Kalman Filters (for slip estimation), Dynamic Estimators (for force estimation) and
+Pre-defined Reference Curves". This module implements exactly that chain on the signals an ECU
+sees on the bus:
+
+1. **Slip** – a two-state Kalman filter (``filterpy.kalman.KalmanFilter``) over
+   ``x = [v, b]`` (vehicle speed, accelerometer bias). Process model ``v' = ax_meas - b``,
+   ``b' = 0 + w`` (random walk); measurement: a robust wheel-speed reference. While braking the
+   wheels run slower than the vehicle, so the reference is the fastest wheel and its noise is
+   inflated in proportion to speed (the wheels carry little information about ``v`` then, the
+   IMU carries it); a wheel *faster* than the estimate keeps the nominal noise because under
+   braking no wheel can be faster than the vehicle. Per-wheel slip
+   ``λ_i = (v - ω_i r) / max(v, v_min)``.
+2. **Force** – primary: the Cyber Tyre's own ``Fx``/``Fz``. Fallback when it is unavailable: the
+   wheel's rotational dynamics ``I ω' = -T_brake - r Fx`` ⇒ ``Fx = (-T_brake - I ω') / r`` with
+   ``T_brake = k_axle · p_axle`` and ``ω'`` from the backward difference of the wheel speed.
+   That difference is the mean acceleration over the last interval, so torque, load and slip
+   are taken at the same interval midpoint (pairing them with the newest sample instead gave
+   ±0.1 utilisation errors through ABS cycles). ``Fz`` from the static axle loads plus
+   longitudinal load transfer ``m a h / L``.
+3. **Identification** – the recent ``(λ, u = -Fx/Fz)`` pairs (utilisation) are fitted by least
+   squares on the μ scale of each μ-normalised Burckhardt reference curve
+   ``μ_x(λ) = μ · f(λ) / max f``; the best-fitting shape wins.
+
+Identifiability and confidence
+------------------------------
+μ is the *peak* of the μ-slip curve. Data from the low-slip part of the curve only constrain
+the initial slope, and the same slope is produced by many (shape, μ) pairs – e.g. a
+dry-asphalt-shaped curve at μ = 0.4 and a snow-shaped one at μ ≈ 0.11 have the same slope at
+zero slip. The estimator therefore:
+
+* reports ``known=False, mu=None`` until the window holds ``min_pairs`` samples whose 90th
+  percentile slip reaches ``min_slip_excitation`` and whose 90th percentile utilisation reaches
+  ``min_utilisation`` – i.e. only after braking has excited the tyres;
+* always reports a **lower bound** ``mu_lower_bound = q90(u) - 1.28 σ`` (a one-sided,
+  noise-corrected "the road delivered at least this much"); ``mu`` is never below it;
+* builds ``confidence`` as the product of
+  - *excitation* ``c_e``: how much of the peak has been used, ``e = mu_lower_bound / mu``,
+    mapped linearly from ``excitation_low`` (0) to ``excitation_full`` (1). Seeing only the
+    linear region gives ``e`` well below 1 and thus low confidence even when the fit looks
+    good – that is the physics prior, independent of how many reference shapes we carry;
+  - *model agreement* ``c_m = 1 - u_μ / (confidence_rel_tolerance · mu)`` where ``u_μ``
+    combines the statistical standard error of the best fit and the spread of μ across the
+    reference shapes, weighted by their likelihood ``exp(-ΔSSR / 2σ²)``;
+  - *age* ``c_a = 1 - age / memory_s``: friction is a property of the road patch, so the value
+    decays after braking ends and is forgotten after ``memory_s``.
+
+Everything here is deterministic; no clock is read (time comes in the measurement).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from numpy.typing import NDArray
+
+__all__ = [
+    "DRY_ASPHALT",
+    "ICE",
+    "REFERENCE_CURVES",
+    "SNOW",
+    "WET_ASPHALT",
+    "BurckhardtCurve",
+    "FrictionEstimate",
+    "FrictionEstimator",
+    "FrictionEstimatorParams",
+    "FrictionMeasurement",
+    "burckhardt_mu",
+]
+
+GRAVITY_MPS2 = 9.81
+_Z90 = 1.2816  # one-sided 90 % standard-normal quantile, for the noise-corrected lower bound
+FloatArray = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------------------------
+# Reference curves
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class BurckhardtCurve:
+    """Burckhardt μ-slip curve ``f(λ) = c1 (1 - exp(-c2 λ)) - c3 λ`` (Burckhardt 1993).
+
+    Coefficients as tabulated in Kiencke & Nielsen, *Automotive Control Systems*, tab. 7.1.
+    Only the *shape* is used: :meth:`normalised` divides by the curve's peak so the reference
+    family is ``μ · normalised(λ)`` with peak exactly μ (the plant's convention).
+    """
+
+    name: str
+    c1: float
+    c2: float
+    c3: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.c1) and self.c1 > 0.0):
+            raise ValueError(f"c1 must be finite and > 0, got {self.c1!r}")
+        if not (math.isfinite(self.c2) and self.c2 > 0.0):
+            raise ValueError(f"c2 must be finite and > 0, got {self.c2!r}")
+        if not (math.isfinite(self.c3) and self.c3 >= 0.0):
+            raise ValueError(f"c3 must be finite and >= 0, got {self.c3!r}")
+        if self.c1 * self.c2 <= self.c3:
+            raise ValueError("c1*c2 must exceed c3 (positive initial slope)")
+
+    @property
+    def peak_slip(self) -> float:
+        """Slip of the maximum, from ``f'(λ) = c1 c2 exp(-c2 λ) - c3 = 0`` (clipped to 1)."""
+        if self.c3 == 0.0:
+            return 1.0
+        return min(math.log(self.c1 * self.c2 / self.c3) / self.c2, 1.0)
+
+    @property
+    def peak_value(self) -> float:
+        """``max f`` over λ in [0, 1]."""
+        lam = self.peak_slip
+        return self.c1 * (1.0 - math.exp(-self.c2 * lam)) - self.c3 * lam
+
+    def normalised(self, slip: FloatArray) -> FloatArray:
+        """``f(λ) / max f`` for braking slip in [0, 1] (inputs are clipped to that range)."""
+        lam = np.clip(slip, 0.0, 1.0)
+        return (self.c1 * (1.0 - np.exp(-self.c2 * lam)) - self.c3 * lam) / self.peak_value
+
+
+DRY_ASPHALT = BurckhardtCurve("dry_asphalt", 1.2801, 23.99, 0.52)  # the plant's shape
+WET_ASPHALT = BurckhardtCurve("wet_asphalt", 0.857, 33.822, 0.347)
+SNOW = BurckhardtCurve("snow", 0.1946, 94.129, 0.0646)
+ICE = BurckhardtCurve("ice", 0.05, 306.39, 0.0)
+REFERENCE_CURVES: tuple[BurckhardtCurve, ...] = (DRY_ASPHALT, WET_ASPHALT, SNOW, ICE)
+
+
+def burckhardt_mu(slip: float, mu: float, curve: BurckhardtCurve = DRY_ASPHALT) -> float:
+    """μ-scaled Burckhardt utilisation ``μ · f(λ)/max f`` for braking slip ``λ >= 0``."""
+    return float(mu * curve.normalised(np.asarray(slip, dtype=float)))
+
+
+# --------------------------------------------------------------------------------------------
+# Data types
+# --------------------------------------------------------------------------------------------
+Quad = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class FrictionMeasurement:
+    """One snapshot of the bus signals the estimator needs. Wheel order FL, FR, RL, RR."""
+
+    time_s: float
+    wheel_speed_mps: Quad  # ω·r as reported by the ESC
+    ax_mps2: float  # IMU longitudinal acceleration, positive forward, biased
+    pressure_front_bar: float
+    pressure_rear_bar: float
+    tyre_fx_n: Quad | None  # Cyber Tyre Fx, positive forward (negative when braking)
+    tyre_fz_n: Quad | None  # Cyber Tyre Fz, > 0
+
+
+@dataclass(frozen=True, slots=True)
+class FrictionEstimate:
+    """Estimator output. ``mu`` is the potential (peak) friction, ``None`` while unknown."""
+
+    known: bool
+    mu: float | None
+    confidence: float  # 0..1, see module docstring
+    vehicle_speed_mps: float
+    accel_bias_mps2: float
+    slip: Quad
+    # Diagnostics (extra to the brief; all have defaults so positional construction works).
+    mu_lower_bound: float | None = None  # the road delivered at least this utilisation
+    reference_curve: str | None = None  # name of the best-fitting reference shape
+    force_source: str = "none"  # "tyre" (Cyber Tyre), "pressure" (fallback) or "none"
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class FrictionEstimatorParams:
+    """Tuning of :class:`FrictionEstimator`. Defaults documented per field.
+
+    Vehicle/brake values are typical C-segment figures; the lead aligns them with the plant.
+    """
+
+    # --- Kalman filter: state [v, bias] -------------------------------------------------------
+    accel_noise_std_mps2: float = 0.2  # IMU white noise + vibration, typical MEMS ESC sensor
+    bias_walk_mps2_per_sqrt_s: float = 0.01  # slow bias/road-grade drift (random walk)
+    wheel_speed_noise_std_mps: float = 0.1  # wheel-speed noise + rolling-radius tolerance
+    braking_wheel_noise_rel: float = 0.2  # extra σ = 0.2·v on the wheel reference when braking
+    # (ABS slips of 10–20 % are normal, so a braked wheel says little about v)
+    initial_speed_std_mps: float = 1.0
+    initial_bias_std_mps2: float = 0.5  # ≈ 3° of road grade or an uncalibrated sensor
+    brake_active_pressure_bar: float = 2.0  # above this the wheels are considered braked
+    min_speed_for_slip_mps: float = 1.0  # v_min in λ = (v - ωr)/max(v, v_min)
+    max_gap_s: float = 0.5  # a larger time step re-initialises speed (lost frames)
+    # --- force estimator (pressure fallback) --------------------------------------------------
+    # Vehicle calibration of the ECU: the data of the car it is fitted to (the plant's default
+    # compact car, aeb_hil/plant/vehicle.py and aeb_hil/plant/brakes.py), as an ECU supplier
+    # would be given them.
+    brake_torque_per_bar_front_nm: float = 21.0  # per wheel: 60 Nm/bar total, 70 % front
+    brake_torque_per_bar_rear_nm: float = 9.0  # per wheel
+    wheel_radius_m: float = 0.31  # 205/55 R16 dynamic rolling radius
+    wheel_inertia_kgm2: float = 1.05  # mean of the front (1.2) and rear (0.9) wheel inertia
+    vehicle_mass_kg: float = 1400.0
+    cg_height_m: float = 0.55
+    wheelbase_m: float = 2.64
+    front_static_load_fraction: float = 0.6  # front-engined car
+    wheel_accel_filter_tau_s: float = 0.0  # optional low-pass on dω/dt; 0 = raw backward
+    # difference (noise ≈ 30 N at 0.02 m/s, 100 Hz; any lag distorts ABS cycles far more)
+    min_normal_force_n: float = 500.0  # wheels below this load are ignored (Fz ≈ 0 => u blows up)
+    # --- identification -----------------------------------------------------------------------
+    reference_curves: tuple[BurckhardtCurve, ...] = REFERENCE_CURVES
+    min_identification_speed_mps: float = 3.0  # slip is ill-conditioned at low speed
+    slip_store_min: float = 0.003  # pairs with less slip carry no μ information
+    window_s: float = 1.0  # fit the pairs of the last 1 s of excitation
+    memory_s: float = 10.0  # forget μ this long after the last excited sample (≈ 100+ m)
+    max_pairs: int = 400  # ring buffer: 1 s × 100 Hz × 4 wheels
+    min_pairs: int = 12  # ≥ 3 cycles of 4 wheels before anything is reported
+    min_slip_excitation: float = 0.02  # q90 slip needed before μ is "known"
+    min_utilisation: float = 0.05  # q90 of |Fx|/Fz needed before μ is "known" (ice ≈ 0.05–0.1)
+    utilisation_noise_floor: float = 0.02  # floor on the residual σ of |Fx|/Fz
+    excitation_low: float = 0.4  # e = lower bound/μ at which excitation confidence is 0
+    excitation_full: float = 0.9  # … and 1 (90 % of the peak has been used)
+    confidence_rel_tolerance: float = 0.2  # relative μ uncertainty at which confidence is 0
+    mu_min: float = 0.02  # reported μ is clipped to [mu_min, mu_max]
+    mu_max: float = 1.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "reference_curves":
+                if len(value) == 0 or not all(isinstance(c, BurckhardtCurve) for c in value):
+                    raise ValueError("reference_curves must be a non-empty tuple of curves")
+            elif f.name in (
+                "bias_walk_mps2_per_sqrt_s",
+                "braking_wheel_noise_rel",
+                "wheel_accel_filter_tau_s",
+            ):
+                _non_negative(f.name, float(value))
+            elif f.name in ("max_pairs", "min_pairs"):
+                if not isinstance(value, int) or value < 1:
+                    raise ValueError(f"{f.name} must be an int >= 1, got {value!r}")
+            else:
+                _positive(f.name, float(value))
+        if self.min_pairs > self.max_pairs:
+            raise ValueError("min_pairs must not exceed max_pairs")
+        if not self.front_static_load_fraction < 1.0:
+            raise ValueError("front_static_load_fraction must be < 1")
+        if not self.excitation_low < self.excitation_full:
+            raise ValueError("excitation_low must be < excitation_full")
+        if not self.mu_min < self.mu_max:
+            raise ValueError("mu_min must be < mu_max")
+
+
+# --------------------------------------------------------------------------------------------
+# Estimator
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class _Fit:
+    """Result of one identification (cached between excited samples)."""
+
+    mu: float
+    lower_bound: float
+    confidence_no_age: float
+    curve: str
+
+
+@dataclass(slots=True)
+class _Buffers:
+    """Ring buffer of (time, slip, utilisation, reference-curve values) pairs."""
+
+    time_s: FloatArray
+    slip: FloatArray
+    util: FloatArray
+    shapes: FloatArray  # (n_curves, max_pairs): normalised curve value at each stored slip
+    write: int = 0
+    count: int = 0
+    latest_s: float = -math.inf
+    fit: _Fit | None = field(default=None)
+
+
+def _finite_measurement(m: FrictionMeasurement) -> bool:
+    """True when every number is finite (a sum is non-finite iff a term is, or it overflows)."""
+    total = m.time_s + m.ax_mps2 + m.pressure_front_bar + m.pressure_rear_bar
+    total += math.fsum(m.wheel_speed_mps)
+    if m.tyre_fx_n is not None:
+        total += math.fsum(m.tyre_fx_n)
+    if m.tyre_fz_n is not None:
+        total += math.fsum(m.tyre_fz_n)
+    return math.isfinite(total)
+
+
+def _inv_1x1(s: FloatArray) -> FloatArray:
+    return 1.0 / s
+
+
+class FrictionEstimator:
+    """Stateful wrapper (filterpy's filter is an object) around the three estimation stages."""
+
+    def __init__(self, params: FrictionEstimatorParams = FrictionEstimatorParams()) -> None:
+        self.params = params
+        p = params
+        self._H = np.array([[1.0, 0.0]])
+        self._F = np.eye(2)
+        self._B = np.zeros((2, 1))
+        self._Q = np.zeros((2, 2))
+        self._R = np.zeros((1, 1))
+        self._u = np.zeros((1, 1))
+        self._z = np.zeros((1, 1))
+        self._brake_gain_nm_per_bar = np.array(
+            [
+                p.brake_torque_per_bar_front_nm,
+                p.brake_torque_per_bar_front_nm,
+                p.brake_torque_per_bar_rear_nm,
+                p.brake_torque_per_bar_rear_nm,
+            ]
+        )
+        curves = p.reference_curves
+        # (n_curves, 1) coefficient columns: all reference shapes evaluated in one expression
+        self._c1 = np.array([[c.c1] for c in curves])
+        self._c2 = np.array([[c.c2] for c in curves])
+        self._c3 = np.array([[c.c3] for c in curves])
+        self._inv_peak = np.array([[1.0 / c.peak_value] for c in curves])
+        self._kf = KalmanFilter(dim_x=2, dim_z=1)
+        self._kf.inv = _inv_1x1  # S is 1x1: a reciprocal instead of a general inverse
+        self._buf = _Buffers(
+            time_s=np.zeros(p.max_pairs),
+            slip=np.zeros(p.max_pairs),
+            util=np.zeros(p.max_pairs),
+            shapes=np.zeros((len(p.reference_curves), p.max_pairs)),
+        )
+        self._last_time_s: float | None = None
+        self._last_wheels = np.zeros(4)
+        self._wheel_accel_mps2 = np.zeros(4)
+        self._last_slip = np.zeros(4)
+        self._last_accel = 0.0
+        self._last_pressure = np.zeros(4)
+        self._last: FrictionEstimate = self._unknown(0.0, 0.0, (0.0, 0.0, 0.0, 0.0), "none")
+        self.reset()
+
+    # ---------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget everything: filter state, force filters and identification window."""
+        p = self.params
+        kf = self._kf
+        kf.x = np.zeros((2, 1))
+        kf.P = np.diag([p.initial_speed_std_mps**2, p.initial_bias_std_mps2**2])
+        kf.H = self._H
+        self._last_time_s = None
+        self._last_wheels = np.zeros(4)
+        self._wheel_accel_mps2 = np.zeros(4)
+        self._last_slip = np.zeros(4)
+        self._last_accel = 0.0
+        self._last_pressure = np.zeros(4)
+        self._clear_window()
+        self._last = self._unknown(0.0, 0.0, (0.0, 0.0, 0.0, 0.0), "none")
+
+    def _clear_window(self) -> None:
+        b = self._buf
+        b.write = 0
+        b.count = 0
+        b.latest_s = -math.inf
+        b.fit = None
+
+    @staticmethod
+    def _unknown(v: float, bias: float, slip: Quad, source: str) -> FrictionEstimate:
+        return FrictionEstimate(False, None, 0.0, v, bias, slip, None, None, source)
+
+    # ---------------------------------------------------------------------------------------
+    def update(self, m: FrictionMeasurement) -> FrictionEstimate:
+        """Fuse one measurement snapshot; returns the current estimate.
+
+        Measurements with non-finite values or a time stamp not after the previous one are
+        ignored (the previous estimate is returned unchanged).
+        """
+        p = self.params
+        if not _finite_measurement(m):
+            return self._last
+        wheels = np.maximum(np.asarray(m.wheel_speed_mps, dtype=float), 0.0)
+        kf = self._kf
+
+        # --- 1. Kalman filter: speed and accelerometer bias ---------------------------------
+        if self._last_time_s is None or m.time_s - self._last_time_s > p.max_gap_s:
+            # (re)initialise speed from the fastest wheel; keep a learnt bias across gaps
+            kf.x[0, 0] = float(wheels.max())
+            kf.P[0, 0] = p.initial_speed_std_mps**2
+            kf.P[0, 1] = kf.P[1, 0] = 0.0
+            self._wheel_accel_mps2[:] = 0.0
+            dt = 0.0
+        else:
+            dt = m.time_s - self._last_time_s
+            if dt <= 0.0:
+                return self._last
+            # process: v_{k+1} = v_k + dt (ax_meas - b), b_{k+1} = b_k  (white accel noise,
+            # random-walk bias): F = [[1, -dt], [0, 1]], B = [dt, 0]^T
+            self._F[0, 1] = -dt
+            self._B[0, 0] = dt
+            self._Q[0, 0] = (p.accel_noise_std_mps2 * dt) ** 2
+            self._Q[1, 1] = p.bias_walk_mps2_per_sqrt_s**2 * dt
+            self._u[0, 0] = m.ax_mps2
+            kf.predict(u=self._u, B=self._B, F=self._F, Q=self._Q)
+            # wheel acceleration for the force fallback: (optionally low-passed) backward
+            # difference; with tau = 0 it is the raw difference
+            raw = (wheels - self._last_wheels) / dt
+            self._wheel_accel_mps2 += (
+                dt / (p.wheel_accel_filter_tau_s + dt) * (raw - self._wheel_accel_mps2)
+            )
+        self._last_time_s = m.time_s
+        self._last_wheels = wheels
+
+        v_pred = float(kf.x[0, 0])
+        bias_pred = float(kf.x[1, 0])
+        accel_est = m.ax_mps2 - bias_pred
+        braking = max(m.pressure_front_bar, m.pressure_rear_bar) >= p.brake_active_pressure_bar
+        if braking or accel_est < 0.0:
+            z = float(wheels.max())  # braked/dragged wheels run slow: the fastest is closest
+        else:
+            # traction: driven wheels run fast, use the slower axle (the non-driven one)
+            z = 0.5 * min(wheels[0] + wheels[1], wheels[2] + wheels[3])
+        r = p.wheel_speed_noise_std_mps**2
+        if braking and z < v_pred:
+            r += (p.braking_wheel_noise_rel * v_pred) ** 2
+        self._z[0, 0] = z
+        self._R[0, 0] = r
+        kf.update(self._z, R=self._R)
+        if kf.x[0, 0] < 0.0:
+            kf.x[0, 0] = 0.0  # no reversing: a braked vehicle stops
+        v = float(kf.x[0, 0])
+        bias = float(kf.x[1, 0])
+
+        # per-wheel braking slip λ = (v - ωr)/max(v, v_min)
+        slip_arr = np.clip((v - wheels) / max(v, p.min_speed_for_slip_mps), -1.0, 1.0)
+        slip: Quad = (
+            float(slip_arr[0]),
+            float(slip_arr[1]),
+            float(slip_arr[2]),
+            float(slip_arr[3]),
+        )
+
+        # --- 2. force estimator: utilisation u = -Fx/Fz per wheel ---------------------------
+        accel = m.ax_mps2 - bias
+        pressure = np.array(
+            [m.pressure_front_bar, m.pressure_front_bar, m.pressure_rear_bar, m.pressure_rear_bar]
+        )
+        pair_slip = slip_arr
+        if m.tyre_fx_n is not None:
+            source = "tyre"
+            fz = self._normal_force(m, accel)
+            util = -np.asarray(m.tyre_fx_n, dtype=float) / np.maximum(fz, p.min_normal_force_n)
+        else:
+            source = "pressure"
+            # The backward difference of ω is the mean wheel acceleration over the last
+            # interval, i.e. it belongs to t_{k-1/2}: evaluate torque, load and slip there too
+            # (midpoint pairing; pairing it with the values at t_k smears ABS cycles badly).
+            pair_slip = 0.5 * (slip_arr + self._last_slip)
+            fz = self._normal_force(m, 0.5 * (accel + self._last_accel))
+            torque = self._brake_gain_nm_per_bar * np.maximum(
+                0.5 * (pressure + self._last_pressure), 0.0
+            )
+            rad = p.wheel_radius_m
+            # wheel dynamics I ω' = -T_brake - r Fx  =>  Fx = (-T_brake - I ω')/r, ω' = a_w/r
+            fx = (-torque - p.wheel_inertia_kgm2 * self._wheel_accel_mps2 / rad) / rad
+            util = -fx / np.maximum(fz, p.min_normal_force_n)
+        self._last_slip = slip_arr
+        self._last_accel = accel
+        self._last_pressure = pressure
+
+        # --- 3. identification --------------------------------------------------------------
+        b = self._buf
+        if dt > 0.0 and v >= p.min_identification_speed_mps:
+            sel = (pair_slip >= p.slip_store_min) & (fz >= p.min_normal_force_n)
+            if sel.any():
+                self._store(m.time_s, pair_slip[sel], util[sel])
+                b.fit = self._identify()
+        if b.count and m.time_s - b.latest_s > p.memory_s:
+            self._clear_window()
+        fit = b.fit
+        if fit is None:
+            est = self._unknown(v, bias, slip, source)
+        else:
+            age = max(m.time_s - b.latest_s, 0.0)
+            c_age = max(0.0, 1.0 - age / p.memory_s)
+            est = FrictionEstimate(
+                True,
+                fit.mu,
+                min(max(fit.confidence_no_age * c_age, 0.0), 1.0),
+                v,
+                bias,
+                slip,
+                fit.lower_bound,
+                fit.curve,
+                source,
+            )
+        self._last = est
+        return est
+
+    # ---------------------------------------------------------------------------------------
+    def _normal_force(self, m: FrictionMeasurement, accel_mps2: float) -> FloatArray:
+        """Per-wheel ``Fz``: the Cyber Tyre's when present, else static load + load transfer."""
+        if m.tyre_fz_n is not None:
+            return np.asarray(m.tyre_fz_n, dtype=float)
+        p = self.params
+        # static axle loads + longitudinal load transfer m·a·h/L (a < 0 loads the front)
+        transfer = p.vehicle_mass_kg * accel_mps2 * p.cg_height_m / p.wheelbase_m
+        weight = p.vehicle_mass_kg * GRAVITY_MPS2
+        front = 0.5 * (weight * p.front_static_load_fraction - transfer)
+        rear = 0.5 * (weight * (1.0 - p.front_static_load_fraction) + transfer)
+        return np.array([front, front, rear, rear])
+
+    def _store(self, time_s: float, slip: FloatArray, util: FloatArray) -> None:
+        b = self._buf
+        cap = self.params.max_pairs
+        n = slip.shape[0]
+        idx = (b.write + np.arange(n)) % cap
+        b.time_s[idx] = time_s
+        b.slip[idx] = slip
+        b.util[idx] = util
+        lam = np.minimum(slip, 1.0)[np.newaxis, :]  # slip >= slip_store_min > 0 here
+        b.shapes[:, idx] = (self._c1 * (1.0 - np.exp(-self._c2 * lam)) - self._c3 * lam) * (
+            self._inv_peak
+        )
+        b.write = int((b.write + n) % cap)
+        b.count = min(b.count + n, cap)
+        b.latest_s = time_s
+
+    def _identify(self) -> _Fit | None:
+        """Least-squares μ per reference shape over the window; best shape + confidence."""
+        p = self.params
+        b = self._buf
+        n_all = b.count
+        cap = p.max_pairs
+        cutoff = b.latest_s - p.window_s
+        oldest = b.write if n_all == cap else 0  # entries are stored in time order
+        if b.time_s[oldest] >= cutoff:
+            n = n_all
+            lam = b.slip[:n_all]
+            y = b.util[:n_all]
+            g = b.shapes[:, :n_all]
+        else:
+            n = int(np.count_nonzero(b.time_s[:n_all] >= cutoff))
+            idx = (b.write - n + np.arange(n)) % cap  # the n most recent entries
+            lam = b.slip[idx]
+            y = b.util[idx]
+            g = b.shapes[:, idx]
+        if n < p.min_pairs:
+            return None
+        k90 = int(0.9 * (n - 1))
+        lam90 = float(np.partition(lam, k90)[k90])
+        if lam90 < p.min_slip_excitation:
+            return None
+        y90 = float(np.partition(y, k90)[k90])
+        if y90 < p.min_utilisation:
+            return None
+
+        # least squares on the μ scale: min_μ Σ (y - μ g_k)^2  =>  μ_k = Σ g y / Σ g²
+        sgy = g @ y
+        sgg = (g * g).sum(axis=1)
+        syy = float(y @ y)
+        mu_k = sgy / sgg
+        ssr = np.maximum(syy - mu_k * sgy, 0.0)
+        best = int(np.argmin(ssr))
+        sigma2 = max(float(ssr[best]) / max(n - 1, 1), p.utilisation_noise_floor**2)
+        sigma = math.sqrt(sigma2)
+
+        # likelihood weights of the shapes (Gaussian residuals, common σ) and μ spread
+        w = np.exp(-(ssr - ssr[best]) / (2.0 * sigma2))
+        w /= w.sum()
+        mu_mean = float(w @ mu_k)
+        spread = math.sqrt(max(float(w @ (mu_k - mu_mean) ** 2), 0.0))
+        stat = sigma / math.sqrt(float(sgg[best]))
+
+        lower = max(y90 - _Z90 * sigma, 0.0)
+        mu = min(max(float(mu_k[best]), lower, p.mu_min), p.mu_max)
+        lower = min(lower, mu)
+        excitation = lower / mu
+        c_e = (excitation - p.excitation_low) / (p.excitation_full - p.excitation_low)
+        c_m = 1.0 - math.hypot(spread, stat) / (p.confidence_rel_tolerance * mu)
+        conf = min(max(c_e, 0.0), 1.0) * min(max(c_m, 0.0), 1.0)
+        return _Fit(mu, lower, conf, p.reference_curves[best].name)

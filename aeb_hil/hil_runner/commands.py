@@ -1,0 +1,236 @@
+"""``hil run``, ``hil sweep`` and ``hil report``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.hil_runner.scenario import FIELDS, MODES, RADARS, SYSTEMS, VARIANTS, Scenario
+from aeb_hil.hil_runner.sweep import (
+    EXECUTORS,
+    GRIDS,
+    SPECIAL_GRIDS,
+    grid_scenarios,
+    summarise,
+    sweep,
+)
+
+TRACE_SUFFIXES = (".log", ".asc", ".blf")
+SERIES_STEP_S = 0.01  # time series in the result JSON are decimated to the ECU period
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from aeb_hil.hil_runner.transport import add_bus_arguments
+
+    p = sub.add_parser("run", help="one closed-loop run", description="One closed-loop run.")
+    p.add_argument("--system", choices=SYSTEMS, default="type-a")
+    p.add_argument("--field", choices=FIELDS, default="obstructed")
+    p.add_argument("--mu", type=float, default=0.85, help="true road friction")
+    p.add_argument("--mu-map", type=float, default=None, help="active-map friction (default --mu)")
+    p.add_argument("--ego-kph", type=float, default=60.0)
+    p.add_argument("--target-kph", type=float, default=60.0)
+    p.add_argument("--latency-ms", type=float, default=10.0, help="5G link latency")
+    p.add_argument("--loss", type=float, default=0.0, help="5G message loss probability")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--gnss", choices=("rtk", "standalone"), default="rtk")
+    p.add_argument("--variant", choices=VARIANTS, default="collision", help="target motion")
+    p.add_argument("--gnss-outage-s", type=float, default=None, help="GNSS silent from then on")
+    p.add_argument("--radar-dropout", choices=RADARS, default=None, help="a radar sends nothing")
+    p.add_argument(
+        "--kill",
+        default=None,
+        metavar="NODE@S",
+        help="fault: kill the ecu or plant process S seconds after the start (ecu@2.5)",
+    )
+    p.add_argument("--mode", choices=MODES, default="lockstep")
+    p.add_argument("--dut", choices=("builtin", "external"), default="builtin")
+    p.add_argument("--dut-cmd", default=None, help="command that starts the external ECU")
+    p.add_argument(
+        "--start-timeout",
+        type=float,
+        default=30.0,
+        help="seconds to wait for the ECU/DUT to answer on the bus",
+    )
+    p.add_argument("--trace", type=Path, default=None, help="record the bus (.log/.asc/.blf)")
+    p.add_argument("--json", type=Path, default=None, help="write the result JSON here")
+    p.add_argument("--plot", type=Path, default=None, help="write a PNG of the run here")
+    add_bus_arguments(p)
+    p.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("sweep", help="many runs over a grid", description="Sweep a grid.")
+    s.add_argument("--grid", choices=sorted((*GRIDS, *SPECIAL_GRIDS)), default="paper")
+    s.add_argument("--system", nargs="+", choices=SYSTEMS, default=["radar"])
+    s.add_argument("--field", nargs="+", choices=FIELDS, default=["obstructed"])
+    s.add_argument("--mu", nargs="+", type=float, default=[0.85])
+    s.add_argument("--mu-map", nargs="+", type=float, default=None)
+    s.add_argument("--mode", choices=MODES, default="inprocess")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("-j", "--jobs", type=_positive_int, default=1)
+    s.add_argument("--executor", choices=EXECUTORS, default="local")
+    s.add_argument("--json", type=Path, required=True)
+    s.add_argument("--plot", type=Path, default=None, help="PNG of the grid map(s)")
+    s.add_argument("--no-progress", action="store_true")
+    s.set_defaults(func=cmd_sweep)
+
+    r = sub.add_parser("report", help="HTML report from result JSON files")
+    r.add_argument("results", nargs="+", type=Path)
+    r.add_argument("-o", "--output", type=Path, required=True)
+    r.set_defaults(func=cmd_report)
+
+
+def series(truth: dict[str, Any], step_s: float = SERIES_STEP_S) -> dict[str, list[float]]:
+    """Decimated time series for plots and reports."""
+    import numpy as np
+
+    t = np.asarray(truth["t_s"])
+    stride = max(1, round(step_s / float(np.median(np.diff(t))))) if t.size > 1 else 1
+    keys = (
+        "t_s",
+        "ego_speed_mps",
+        "ego_front_to_conflict_m",
+        "decel_request_mps2",
+        "brake_pedal_cmd",
+    )
+    out = {k: np.asarray(truth[k])[::stride].round(5).tolist() for k in keys}
+    out["ego_decel_mps2"] = (-np.asarray(truth["ego_accel_mps2"])[::stride]).round(5).tolist()
+    return out
+
+
+def _check_suffix(path: Path | None) -> None:
+    if path is not None and path.suffix.lower() not in TRACE_SUFFIXES:
+        raise HilError(f"{path}: unknown trace format (use {', '.join(TRACE_SUFFIXES)})")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from aeb_hil.hil_runner.sim import run
+    from aeb_hil.hil_runner.transport import bus_config_from_args
+
+    _check_suffix(args.trace)
+    scenario = Scenario(
+        system=args.system,
+        field=args.field,
+        mu=args.mu,
+        mu_map=args.mu_map,
+        ego_kph=args.ego_kph,
+        target_kph=args.target_kph,
+        latency_ms=args.latency_ms,
+        loss=args.loss,
+        seed=args.seed,
+        mode=args.mode,
+        gnss_mode=args.gnss,
+        variant=args.variant,
+        gnss_outage_s=args.gnss_outage_s,
+        radar_dropout=args.radar_dropout,
+    )
+    external = args.dut == "external"
+    if args.dut_cmd and not external:
+        raise HilError("--dut-cmd needs --dut external")
+    bus_config = None
+    if scenario.mode != "inprocess":
+        bus_config = bus_config_from_args(args)
+    started = time.monotonic()
+    result = run(
+        scenario,
+        bus_config=bus_config,
+        trace=args.trace,
+        dut_cmd=args.dut_cmd,
+        dut_external=external,
+        start_timeout_s=args.start_timeout,
+        kill=args.kill,
+    )
+    wall_s = time.monotonic() - started
+    record = dict(result.record)
+    record["wall_s"] = round(wall_s, 3)
+    print(format_verdict(record))
+    if args.trace is not None:
+        print(f"trace: {args.trace} ({result.trace_frames} frames)")
+    if args.json is not None:
+        out = {**record, "series": series(result.truth)}
+        args.json.write_text(json.dumps(out, indent=1))
+        print(f"json: {args.json}")
+    if args.plot is not None:
+        from aeb_hil.hil_runner.plots import plot_run
+
+        plot_run({**record, "series": series(result.truth)}, args.plot)
+        print(f"plot: {args.plot}")
+    return 0
+
+
+def format_verdict(r: dict[str, Any]) -> str:
+    def num(value: Any, fmt: str) -> str:
+        return "-" if value is None else format(value, fmt)
+
+    verdict = "COLLISION" if r["collision"] else "AVOIDED"
+    lines = [
+        f"{verdict}: system={r['system']} field={r['field']} mu={r['mu']:g} "
+        f"mu_map={r['mu_map']:g} ego={r['ego_kph']:g} km/h target={r['target_kph']:g} km/h "
+        f"mode={r['mode']}",
+        f"  impact speed {r['impact_speed_kph']:.1f} km/h, min gap {r['min_gap_m']:.2f} m, "
+        f"AEB {'activated' if r['aeb_activated'] else 'not activated'}",
+        f"  braking started {num(r['brake_start_distance_m'], '.1f')} m before the conflict "
+        f"point, stopped {num(r['stop_distance_m'], '.2f')} m short of the target's path",
+        f"  peak decel {r['peak_decel_mps2']:.2f} m/s^2, peak jerk {r['peak_jerk_mps3']:.0f} "
+        f"m/s^3, {r['duration_s']:.2f} s simulated ({r.get('end_reason', '')})",
+    ]
+    return "\n".join(lines)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    if args.mode != "inprocess" and args.jobs > 1:
+        raise HilError("sweeps in lockstep/realtime run one at a time: use -j 1")
+    mu_maps = args.mu_map if args.mu_map else [None]
+    scenarios = grid_scenarios(
+        args.grid,
+        systems=args.system,
+        fields=args.field,
+        mus=args.mu,
+        mu_maps=mu_maps,
+        base=Scenario(mode=args.mode, seed=args.seed),
+    )
+    started = time.monotonic()
+    runs = sweep(scenarios, jobs=args.jobs, executor=args.executor, progress=not args.no_progress)
+    wall_s = time.monotonic() - started
+    summary = summarise(runs, args.grid)
+    summary.update({"wall_s": round(wall_s, 2), "runs_per_s": round(len(runs) / wall_s, 2)})
+    args.json.write_text(
+        json.dumps({"grid": args.grid, "runs": runs, "summary": summary}, indent=1)
+    )
+    for g in summary["groups"]:
+        score = f", score {100 * g['score']:.1f} %" if "score" in g else ""
+        print(
+            f"{g['system']:>7} {g['field']:>10} mu={g['mu']:g} map={g['mu_map'] or g['mu']:g}: "
+            f"{g['avoided']}/{g['cells']} avoided, {g['collisions']} collisions"
+            f"{', ' + str(g['errors']) + ' errors' if g['errors'] else ''}{score}"
+        )
+    print(
+        f"{len(runs)} runs in {wall_s:.1f} s ({len(runs) / wall_s:.1f} runs/s); json: {args.json}"
+    )
+    if args.plot is not None:
+        from aeb_hil.hil_runner.plots import plot_sweep
+
+        plot_sweep({"grid": args.grid, "runs": runs}, args.plot)
+        print(f"plot: {args.plot}")
+    errors = sum(g["errors"] for g in summary["groups"])
+    if errors:
+        first = next(r["error"] for r in runs if "error" in r)
+        raise HilError(f"{errors} runs failed; first: {first}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from aeb_hil.hil_runner.report import write_report
+
+    write_report(args.results, args.output)
+    print(f"report: {args.output}")
+    return 0

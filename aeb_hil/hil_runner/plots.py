@@ -1,0 +1,416 @@
+"""Figures of one run and of a sweep (matplotlib, Agg only: nothing ever opens a window).
+
+- :func:`run_figure` / :func:`plot_run`: the paper's two result plots of a run ("Simulation Testing
+  Results": (a) desired vs actual deceleration over time, (b) ego velocity vs distance to the
+  collision point) plus the brake pedal command over time;
+- :func:`sweep_figures` / :func:`sweep_figure` / :func:`plot_sweep`: the paper's open/obstructed
+  field result grids (Figures "Open Field Results" and "Obstructed Field Results"): one map per
+  (system, field, mu, mu_map) group, green = avoided, red = collision (impact speed in km/h written
+  in the cell), grey = the run failed or the cell is missing.
+
+Orientation of the grid maps follows the paper: rows are ego speeds with the lowest at the TOP,
+columns are target speeds with the lowest at the LEFT, column labels along the top edge.
+
+Figures are built on :class:`matplotlib.figure.Figure` directly, never through ``pyplot``: no
+global figure registry, no GUI backend, nothing to close. Saving goes through the Agg canvas.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.hil_runner.sweep import GRIDS
+from aeb_hil.hil_runner.verdict import STOP_SPEED_MPS
+
+G_MPS2 = 9.80665  # standard gravity: friction-limited deceleration mu * g
+KPH_PER_MPS = 3.6
+SAVE_DPI = 110
+SAVE_FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+SERIES_KEYS = (
+    "t_s",
+    "ego_speed_mps",
+    "ego_front_to_conflict_m",
+    "decel_request_mps2",
+    "ego_decel_mps2",
+    "brake_pedal_cmd",
+)
+
+# cell categories of a grid map, in colour-map order
+AVOIDED, COLLISION, NO_RESULT = 0, 1, 2
+GREEN, RED, GREY = "#43a047", "#e53935", "#bdbdbd"
+GRID_CMAP = ListedColormap([GREEN, RED, GREY])
+
+GroupKey = tuple[Any, Any, Any, Any]
+
+
+# --------------------------------------------------------------------------------------- helpers
+def _num(value: Any, fmt: str, none: str = "-") -> str:
+    if value is None:
+        return none
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return none if math.isnan(number) else format(number, fmt)
+
+
+def verdict_text(record: Mapping[str, Any]) -> str:
+    """``AVOIDED``, ``COLLISION at 23.4 km/h`` or ``ERROR``."""
+    if "error" in record:
+        return "ERROR"
+    if record.get("collision"):
+        return f"COLLISION at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
+    return "AVOIDED"
+
+
+def scenario_text(record: Mapping[str, Any]) -> str:
+    """``radar, obstructed field, μ=0.85 (map 0.6), ego 60 km/h, target 60 km/h``."""
+    mu = record.get("mu")
+    mu_map = record.get("mu_map")
+    map_text = "" if mu_map is None or mu_map == mu else f" (map {_num(mu_map, 'g')})"
+    return (
+        f"{record.get('system', '?')}, {record.get('field', '?')} field, "
+        f"μ={_num(mu, 'g', '?')}{map_text}, ego {_num(record.get('ego_kph'), 'g', '?')} km/h, "
+        f"target {_num(record.get('target_kph'), 'g', '?')} km/h"
+    )
+
+
+def save_figure(fig: Figure, path: Path, dpi: int = SAVE_DPI) -> None:
+    """Write ``fig`` as PNG, SVG or PDF chosen by the suffix of ``path``."""
+    fmt = SAVE_FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise HilError(f"{path}: unknown image format (use {', '.join(SAVE_FORMATS)})")
+    FigureCanvasAgg(fig)
+    fig.savefig(path, format=fmt, dpi=dpi)
+
+
+def series_arrays(record: Mapping[str, Any]) -> dict[str, npt.NDArray[np.float64]]:
+    """The run's time series as float arrays; :class:`HilError` if absent or malformed."""
+    series = record.get("series")
+    if not isinstance(series, Mapping):
+        raise HilError("run record has no time series ('series')")
+    missing = [k for k in SERIES_KEYS if k not in series]
+    if missing:
+        raise HilError(f"run series lacks {', '.join(missing)}")
+    out: dict[str, npt.NDArray[np.float64]] = {}
+    for key in SERIES_KEYS:
+        values = series[key]
+        try:
+            arr = np.asarray([math.nan if v is None else v for v in values], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise HilError(f"run series {key!r} is not a list of numbers") from None
+        if arr.ndim != 1:
+            raise HilError(f"run series {key!r} is not a flat list")
+        out[key] = arr
+    lengths = {arr.size for arr in out.values()}
+    if len(lengths) != 1:
+        raise HilError(f"run series have different lengths ({sorted(lengths)})")
+    if lengths == {0}:
+        raise HilError("run series are empty")
+    return out
+
+
+# ------------------------------------------------------------------------------------------ runs
+def _first_index_at_or_below(values: npt.NDArray[np.float64], limit: float) -> int | None:
+    hits = np.flatnonzero(values <= limit)
+    return int(hits[0]) if hits.size else None
+
+
+def run_figure(record: Mapping[str, Any]) -> Figure:
+    """Figure of one run: decel request vs actual, speed vs distance, brake pedal command."""
+    s = series_arrays(record)
+    t, dist = s["t_s"], s["ego_front_to_conflict_m"]
+    speed_kph = s["ego_speed_mps"] * KPH_PER_MPS
+    collision = bool(record.get("collision"))
+
+    fig = Figure(figsize=(13.0, 7.2), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.0), height_ratios=(1.6, 1.0))
+    ax_decel = fig.add_subplot(grid[0, 0])
+    ax_pedal = fig.add_subplot(grid[1, 0], sharex=ax_decel)
+    ax_speed = fig.add_subplot(grid[:, 1])
+
+    # where braking started: the record's distance (ego front to conflict point at the first
+    # brake request), located on the series as the first sample at or past that distance
+    brake_d = record.get("brake_start_distance_m")
+    brake_i = None if brake_d is None else _first_index_at_or_below(dist, float(brake_d))
+    # where the ego stopped: first sample at or below the verdict's standstill speed
+    stop_i = _first_index_at_or_below(s["ego_speed_mps"], STOP_SPEED_MPS)
+    if collision or stop_i == 0:
+        stop_i = None
+
+    # (a) desired vs actual deceleration, as the paper's "Desired Deceleration vs Actual"
+    ax_decel.plot(
+        t,
+        s["decel_request_mps2"],
+        drawstyle="steps-post",
+        color="C1",
+        lw=1.8,
+        label="requested (desired)",
+    )
+    ax_decel.plot(t, s["ego_decel_mps2"], color="C0", lw=1.2, label="actual (ego)")
+    mu = record.get("mu")
+    if isinstance(mu, int | float) and mu > 0:
+        ax_decel.axhline(
+            mu * G_MPS2,
+            color="0.4",
+            ls=":",
+            lw=1.0,
+            label=f"friction limit μ·g = {mu * G_MPS2:.2f} m/s²",
+        )
+    top = float(np.nanmax(np.concatenate([s["decel_request_mps2"], s["ego_decel_mps2"], [1.0]])))
+    if isinstance(mu, int | float) and mu > 0:
+        top = max(top, mu * G_MPS2)
+    ax_decel.set_ylim(top=1.35 * top)  # headroom for the legend above the curves
+    ax_decel.set_ylabel("deceleration [m/s²]")
+    ax_decel.set_title("Desired vs actual deceleration", fontsize=11)
+    ax_decel.tick_params(labelbottom=False)
+
+    ax_pedal.plot(t, s["brake_pedal_cmd"], drawstyle="steps-post", color="C2", lw=1.4)
+    ax_pedal.set_ylim(-0.05, 1.05)
+    ax_pedal.set_xlabel("time [s]")
+    ax_pedal.set_ylabel("brake pedal cmd [0..1]")
+    ax_pedal.set_title("Brake pedal command", fontsize=11)
+
+    # (b) ego velocity vs distance to the collision point; x decreases toward the point at 0
+    ax_speed.plot(dist, speed_kph, color="C0", lw=1.6, label="ego speed")
+    ax_speed.axvline(0.0, color="k", lw=1.0, ls="--", label="conflict point (0 m)")
+    if brake_i is not None and brake_d is not None:
+        label = f"braking starts {float(brake_d):.1f} m before the conflict point"
+        ax_speed.plot(dist[brake_i], speed_kph[brake_i], "v", ms=9, color="C1", label=label)
+        ax_speed.axvline(float(brake_d), color="C1", lw=0.8, ls=":")
+        for ax in (ax_decel, ax_pedal):
+            ax.axvline(t[brake_i], color="C1", lw=0.8, ls=":")
+    if stop_i is not None:
+        label = f"stopped {dist[stop_i]:.1f} m before the conflict point"
+        stop_m = record.get("stop_distance_m")
+        if stop_m is not None:
+            label += f"\n({float(stop_m):.2f} m short of the target's path)"
+        ax_speed.plot(
+            dist[stop_i], speed_kph[stop_i], "s", ms=8, color="C2", label=label, clip_on=False
+        )
+        for ax in (ax_decel, ax_pedal):
+            ax.axvline(t[stop_i], color="C2", lw=0.8, ls=":")
+    if collision:
+        label = f"collision: impact at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
+        ax_speed.plot(dist[-1], speed_kph[-1], "X", ms=11, color=RED, label=label)
+    elif stop_i is None:  # neither stopped nor hit: the run ended, e.g. the target cleared
+        reason = record.get("end_reason") or "end"
+        label = f"run ends ({reason}): {speed_kph[-1]:.1f} km/h, {dist[-1]:.1f} m to go"
+        ax_speed.plot(dist[-1], speed_kph[-1], "o", ms=7, mfc="white", color="C0", label=label)
+    finite = dist[np.isfinite(dist)]
+    if finite.size:
+        hi = max(float(finite.max()), 1.0)
+        lo = min(float(finite.min()), 0.0)
+        pad = 0.03 * (hi - lo)
+        ax_speed.set_xlim(hi + pad, lo - pad)  # decreasing: the ego drives to the right
+    ax_speed.set_ylim(bottom=0.0, top=max(1.0, float(np.nanmax(speed_kph)) * 1.08))
+    ax_speed.set_xlabel("ego front to conflict point [m]  (decreasing →)")
+    ax_speed.set_ylabel("ego speed [km/h]")
+    ax_speed.set_title("Ego velocity vs distance to the conflict point", fontsize=11)
+
+    for ax in (ax_decel, ax_pedal, ax_speed):
+        ax.grid(True, alpha=0.3)
+    ax_decel.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    ax_speed.legend(loc="best", fontsize=8, framealpha=0.9)
+
+    verdict = verdict_text(record)
+    fig.suptitle(
+        f"{scenario_text(record)}   —   {verdict}",
+        color=RED if collision else GREEN,
+        fontsize=12,
+        fontweight="bold",
+    )
+    return fig
+
+
+def plot_run(record: dict[str, Any], path: Path) -> None:
+    """Write the run figure to ``path`` (PNG, or SVG/PDF by suffix)."""
+    save_figure(run_figure(record), Path(path))
+
+
+# ---------------------------------------------------------------------------------------- sweeps
+def group_key(run: Mapping[str, Any]) -> GroupKey:
+    """(system, field, mu, mu_map); a missing map mu means the true mu (as the scenario does)."""
+    mu = run.get("mu")
+    mu_map = run.get("mu_map")
+    return (run.get("system"), run.get("field"), mu, mu if mu_map is None else mu_map)
+
+
+def group_runs(runs: Iterable[Mapping[str, Any]]) -> dict[GroupKey, list[Mapping[str, Any]]]:
+    """Runs by :func:`group_key`, groups in order of first appearance."""
+    groups: dict[GroupKey, list[Mapping[str, Any]]] = {}
+    for run in runs:
+        groups.setdefault(group_key(run), []).append(run)
+    return groups
+
+
+def _axis_values(grid: Any, runs: Sequence[Mapping[str, Any]]) -> tuple[list[float], list[float]]:
+    egos: set[float] = set()
+    targets: set[float] = set()
+    if isinstance(grid, str) and grid in GRIDS:
+        egos.update(GRIDS[grid][0])
+        targets.update(GRIDS[grid][1])
+    for run in runs:
+        try:
+            egos.add(float(run["ego_kph"]))
+            targets.add(float(run["target_kph"]))
+        except (KeyError, TypeError, ValueError):
+            continue
+    return sorted(egos), sorted(targets)
+
+
+def grid_cells(
+    runs: Sequence[Mapping[str, Any]], egos: Sequence[float], targets: Sequence[float]
+) -> tuple[npt.NDArray[np.int_], npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Category (AVOIDED/COLLISION/NO_RESULT), impact speed and error flag per (ego, target).
+
+    Several runs in one cell (e.g. repeated seeds) show the worst: any collision makes the cell
+    red with the highest impact speed; a cell is green only if every successful run avoided.
+    """
+    shape = (len(egos), len(targets))
+    cat = np.full(shape, NO_RESULT, dtype=int)
+    impact = np.full(shape, np.nan)
+    errored = np.zeros(shape, dtype=bool)
+    row = {v: i for i, v in enumerate(egos)}
+    col = {v: j for j, v in enumerate(targets)}
+    for run in runs:
+        try:
+            i, j = row[float(run["ego_kph"])], col[float(run["target_kph"])]
+        except (KeyError, TypeError, ValueError):
+            continue
+        if "error" in run:
+            errored[i, j] = True
+        elif run.get("collision"):
+            cat[i, j] = COLLISION
+            speed = float(run.get("impact_speed_kph") or 0.0)
+            impact[i, j] = speed if math.isnan(impact[i, j]) else max(impact[i, j], speed)
+        elif cat[i, j] == NO_RESULT:
+            cat[i, j] = AVOIDED
+    return cat, impact, errored
+
+
+def group_title(key: GroupKey, runs: Sequence[Mapping[str, Any]], grid: Any) -> str:
+    system, fld, mu, mu_map = key
+    map_text = "" if mu_map == mu else f" (map {_num(mu_map, 'g')})"
+    ok = [r for r in runs if "error" not in r]
+    avoided = sum(1 for r in ok if not r.get("collision"))
+    text = f"{system}, {fld} field, μ={_num(mu, 'g', '?')}{map_text}: {avoided}/{len(runs)} avoided"
+    if grid == "ncap-cccscp" and runs:
+        text += f", score {100.0 * avoided / len(runs):.1f} %"
+    return text
+
+
+def _draw_grid(
+    ax: Axes,
+    runs: Sequence[Mapping[str, Any]],
+    egos: Sequence[float],
+    targets: Sequence[float],
+    title: str,
+) -> None:
+    cat, impact, errored = grid_cells(runs, egos, targets)
+    ax.imshow(cat, cmap=GRID_CMAP, vmin=-0.5, vmax=2.5, aspect="equal", interpolation="nearest")
+    n = max(len(egos), len(targets), 1)
+    size = float(np.clip(100.0 / n, 5.5, 10.0))  # 12x12 cells -> 8.3 pt, 7x7 -> 10 pt
+    for i, j in zip(*np.nonzero(cat == COLLISION), strict=True):
+        ax.text(
+            j,
+            i,
+            f"{impact[i, j]:.0f}",
+            ha="center",
+            va="center",
+            fontsize=size,
+            color="white",
+            fontweight="bold",
+        )
+    for i, j in zip(*np.nonzero(errored & (cat == NO_RESULT)), strict=True):
+        ax.text(j, i, "err", ha="center", va="center", fontsize=size * 0.8, color="0.2")
+    # cell borders, like the paper's drawn grid
+    ax.set_xticks(np.arange(-0.5, len(targets)), minor=True)
+    ax.set_yticks(np.arange(-0.5, len(egos)), minor=True)
+    ax.grid(which="minor", color="white", lw=1.2)
+    ax.tick_params(which="minor", length=0)
+    ax.set_xticks(range(len(targets)), [f"{v:g}" for v in targets], fontsize=8)
+    ax.set_yticks(range(len(egos)), [f"{v:g}" for v in egos], fontsize=8)
+    ax.xaxis.tick_top()
+    ax.xaxis.set_label_position("top")
+    ax.set_xlabel("target speed [km/h]")
+    ax.set_ylabel("ego speed [km/h]")
+    ax.set_title(title, fontsize=10, pad=10)
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+
+
+def _legend(fig: Figure) -> None:
+    handles = [
+        Patch(color=GREEN, label="avoided"),
+        Patch(color=RED, label="collision (impact speed, km/h)"),
+        Patch(color=GREY, label="run failed (err) / no run"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
+
+
+def _groups_of(sweep: Mapping[str, Any]) -> list[tuple[GroupKey, list[Mapping[str, Any]]]]:
+    runs = sweep.get("runs")
+    if not isinstance(runs, list) or not all(isinstance(r, Mapping) for r in runs):
+        raise HilError("sweep 'runs' is not a list of run records")
+    return list(group_runs(runs).items())
+
+
+def _group_figure(
+    fig: Figure, groups: Sequence[tuple[GroupKey, Sequence[Mapping[str, Any]]]], grid: Any
+) -> Figure:
+    if not groups:
+        ax = fig.add_subplot()
+        ax.text(0.5, 0.5, "no runs", ha="center", va="center", fontsize=14)
+        ax.set_axis_off()
+        return fig
+    ncols = min(len(groups), 2)
+    nrows = math.ceil(len(groups) / ncols)
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    for ax, (key, runs) in zip(axes.flat, groups, strict=False):
+        egos, targets = _axis_values(grid, runs)
+        _draw_grid(ax, runs, egos, targets, group_title(key, runs, grid))
+    for ax in list(axes.flat)[len(groups) :]:
+        ax.set_axis_off()
+    _legend(fig)
+    return fig
+
+
+def _figsize(n_groups: int) -> tuple[float, float]:
+    ncols = min(max(n_groups, 1), 2)
+    nrows = math.ceil(max(n_groups, 1) / ncols)
+    return (6.2 * ncols, 6.4 * nrows + 0.5)
+
+
+def sweep_figure(sweep: Mapping[str, Any]) -> Figure:
+    """All grid maps of a sweep in one figure (two per row); it grows with the group count."""
+    groups = _groups_of(sweep)
+    fig = Figure(figsize=_figsize(len(groups)), layout="constrained")
+    return _group_figure(fig, groups, sweep.get("grid"))
+
+
+def sweep_figures(sweep: Mapping[str, Any]) -> list[Figure]:
+    """One figure per (system, field, mu, mu_map) group, in the order the runs list them."""
+    grid = sweep.get("grid")
+    figures = []
+    for key, runs in _groups_of(sweep):
+        fig = Figure(figsize=_figsize(1), layout="constrained")
+        figures.append(_group_figure(fig, [(key, runs)], grid))
+    return figures
+
+
+def plot_sweep(sweep: dict[str, Any], path: Path) -> None:
+    """Write the grid maps of a sweep to ``path`` (PNG, or SVG/PDF by suffix)."""
+    save_figure(sweep_figure(sweep), Path(path))
