@@ -24,8 +24,9 @@ from pathlib import Path
 import can
 import numpy as np
 
+from aeb_hil.bus.clock import STEP_NS
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.ecu_emulator.logic.enums import AebState
+from aeb_hil.dbc.enums import AebState
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 KINDS = (
@@ -70,13 +71,13 @@ class FuzzReport:
 
 
 class _Counting(can.Listener):
-    def __init__(self, node: EcuNode, clock: list[float]) -> None:
+    def __init__(self, node: EcuNode, clock: list[int]) -> None:
         self.node, self.clock = node, clock
         self.handled = 0
         self.cond = threading.Condition()
 
     def on_message_received(self, msg: can.Message) -> None:
-        self.node.on_frame(msg, self.clock[0])
+        self.node.receive(msg, self.clock[0])
         with self.cond:
             self.handled += 1
             self.cond.notify_all()
@@ -194,7 +195,7 @@ def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
     states: Counter[str] = Counter()
     channel = f"fuzz-{uuid.uuid4().hex}"
     started = time.perf_counter()
-    clock = [0.0]
+    clock = [0]
     with (
         can.Bus(interface="virtual", channel=channel) as node_bus,
         can.Bus(interface="virtual", channel=channel) as feed_bus,
@@ -234,7 +235,7 @@ def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
                     listener.wait_for(sent)
                     if notifier.exception is not None:
                         raise notifier.exception
-                    clock[0] = k * 0.001
+                    clock[0] = k * STEP_NS
                     node.tick(clock[0])
                     out = node.outputs
                     assert out is not None
@@ -246,7 +247,7 @@ def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
                     report.max_decel_request_mps2 = max(
                         report.max_decel_request_mps2, out.decel_request_mps2
                     )
-                    clock[0] = k * 0.001
+                    clock[0] = k * STEP_NS
             listener.wait_for(sent)
         except Exception as exc:  # reported, not raised: the report says what broke
             report.notifier_exception = f"{type(exc).__name__}: {exc}"

@@ -35,9 +35,9 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:  # run as a script from anywhere
     sys.path.insert(0, str(REPO))
 
+from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus  # noqa: E402
 from aeb_hil.dbc.codec import BITRATE_BPS, DEFAULT_DBCS, Codec  # noqa: E402
 from aeb_hil.hil_runner.busload import MAX_CLASSIC_DLC, frame_bits_worst_case  # noqa: E402
-from aeb_hil.hil_runner.transport import add_bus_arguments, bus_config_from_args, open_bus  # noqa: E402
 
 DEFAULT_LOAD = 0.8
 TICK_S = 0.001  # the generator wakes up this often and sends what is due

@@ -3,15 +3,15 @@
     python benchmarks/realtime.py [--system radar] [--field open] [--load 0.8] [--trace rt.log]
 
 ``aeb-ecu --mode realtime`` and ``aeb-plant --mode realtime`` (as
-``python -m aeb_hil.ecu_emulator.node`` and ``python -m aeb_hil.plant.node``, the console scripts'
+``python -m aeb_hil.ecu_emulator.cli`` and ``python -m aeb_hil.plant.cli``, the console scripts'
 modules) are started on a python-can-remote
-broker of this project (``hil_runner.transport``, 127.0.0.1); this process records every frame
+broker of this project (``aeb_hil.bus.broker``, 127.0.0.1); this process records every frame
 (``TraceRecorder``, threaded) from before the first node starts until after the last one ended,
 and, with ``--load``, runs ``benchmarks/loadgen.py`` as a third process for the whole run. The
 plant's own step-period figures are read from the line it prints at the end of a realtime run.
 
 Trace timestamps are the broker's ``time.time()`` when it fanned the frame out (see
-``hil_runner.transport``): a period measured on them includes the sender's scheduling and the
+``aeb_hil.bus.broker``): a period measured on them includes the sender's scheduling and the
 sender-to-broker hop, not the receiver's.
 """
 
@@ -37,6 +37,9 @@ if str(REPO) not in sys.path:
 
 import can  # noqa: E402
 
+from aeb_hil.bus.broker import BrokerProcess  # noqa: E402
+from aeb_hil.bus.config import open_bus  # noqa: E402
+from aeb_hil.hil_runner.scenario import Scenario  # noqa: E402
 from aeb_hil.hil_runner.trace import (  # noqa: E402
     TraceRecorder,
     TraceStats,
@@ -44,7 +47,6 @@ from aeb_hil.hil_runner.trace import (  # noqa: E402
     stats_codec,
     trace_stats,
 )
-from aeb_hil.hil_runner.transport import BrokerProcess, open_bus  # noqa: E402
 
 LOADGEN = Path(__file__).resolve().parent / "loadgen.py"
 PLANT_STATS = re.compile(
@@ -199,7 +201,7 @@ def realtime_run(
                 with ecu_log.open("wb") as elog, plant_log.open("wb") as plog:
                     ecu = _start(
                         [
-                            *_module("aeb_hil.ecu_emulator.node"),
+                            *_module("aeb_hil.ecu_emulator.cli"),
                             "--system",
                             system,
                             "--mode",
@@ -211,11 +213,11 @@ def realtime_run(
                     )
                     plant = _start(
                         [
-                            *_module("aeb_hil.plant.node"),
+                            *_module("aeb_hil.plant.cli"),
                             "--mode",
                             "realtime",
-                            "--scenario",
-                            json.dumps(plant_scenario),
+                            "--config",
+                            json.dumps(Scenario(**plant_scenario).plant_config().to_dict()),
                             "--start-timeout",
                             str(start_timeout_s),
                             *bus_args,

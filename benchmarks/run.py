@@ -241,7 +241,7 @@ def _realtime_scenarios() -> list[dict[str, Any]]:
 def _realtime_runs(
     plan: Plan, *, load: float | None, max_runs: int, stepping_s: float, trace_dir: Path
 ) -> list[realtime.RealtimeRun]:
-    from aeb_hil.hil_runner.transport import BrokerProcess
+    from aeb_hil.bus.broker import BrokerProcess
 
     runs: list[realtime.RealtimeRun] = []
     total = 0.0

@@ -9,7 +9,7 @@
   each sink process checks that it got all of them, in order, and reports when the first and the
   last arrived (``time.time``: one clock for all processes on one machine).
 
-``--broker hub`` (default) is the project's broker (``hil_runner.transport``), ``--broker stock``
+``--broker hub`` (default) is the project's broker (``aeb_hil.bus.broker``), ``--broker stock``
 plain ``python -m can_remote -i virtual`` for comparison. Both bind 127.0.0.1 only.
 """
 
@@ -27,8 +27,9 @@ from typing import Any
 
 import can
 
+from aeb_hil.bus.broker import ensure_broker
+from aeb_hil.bus.config import broker_answers, broker_url, open_bus
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.hil_runner.transport import broker_answers, broker_url, ensure_broker, open_bus
 
 PING = "HIL_Tick"
 PONG = "HIL_TickDone"

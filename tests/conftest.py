@@ -105,7 +105,7 @@ def _nothing_left_open(request: pytest.FixtureRequest) -> Iterator[None]:
     for thread in threads:
         thread.join(max(0.0, deadline - time.monotonic()))
     problems += [f"non-daemon thread left running: {t.name}" for t in threads if t.is_alive()]
-    transport = sys.modules.get("aeb_hil.hil_runner.transport")  # only if the test used it
+    transport = sys.modules.get("aeb_hil.bus.broker")  # only if the test used it
     if transport is not None:
         for broker in transport.live_brokers():
             problems.append(f"bus broker left running: {broker!r}")

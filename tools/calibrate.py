@@ -143,31 +143,20 @@ class Calibration:
 
 
 # --- closed loop -----------------------------------------------------------------------------
-def _install(cal: Calibration) -> None:
-    """Worker initializer: run this calibration instead of the defaults (this process only)."""
-    import aeb_hil.hil_runner.sim as sim
-    from aeb_hil.plant.node import PlantConfig
+def _run_calibrated(item: tuple[Scenario, Calibration]) -> Record:
+    """One inprocess run with this calibration instead of the defaults."""
+    from aeb_hil.ecu_emulator.node import make_params
+    from aeb_hil.hil_runner.sim import run_inprocess
 
-    make_params = sim.make_params
-    from_scenario = PlantConfig.from_scenario.__func__  # type: ignore[attr-defined]
-
-    def patched_params(*args: Any, **kwargs: Any) -> EcuParams:
-        return cal.apply(make_params(*args, **kwargs))
-
-    def patched_config(cls: type[PlantConfig], *args: Any, **kwargs: Any) -> PlantConfig:
-        config = from_scenario(cls, *args, **kwargs)
-        return dataclasses.replace(
-            config, building_corner_x_m=cal.corner_x_m, building_corner_y_m=cal.corner_y_m
-        )
-
-    sim.make_params = patched_params  # type: ignore[assignment]
-    PlantConfig.from_scenario = classmethod(patched_config)  # type: ignore[method-assign,assignment]
-
-
-def _run_record(scenario: Scenario) -> Record:
-    from aeb_hil.hil_runner.sim import run
-
-    return run(scenario).record
+    scenario, cal = item
+    return run_inprocess(
+        scenario,
+        ecu_params=cal.apply(make_params(scenario.system)),
+        plant_overrides={
+            "building_corner_x_m": cal.corner_x_m,
+            "building_corner_y_m": cal.corner_y_m,
+        },
+    ).record
 
 
 def closed_loop(
@@ -176,8 +165,8 @@ def closed_loop(
     """Run ``scenarios`` closed-loop; ``cal=None`` (or the defaults) = the plain sweep."""
     if cal is None or cal == Calibration.defaults():
         return sweep(scenarios, jobs=jobs)
-    with ProcessPoolExecutor(max_workers=jobs, initializer=_install, initargs=(cal,)) as pool:
-        return list(pool.map(_run_record, scenarios, chunksize=4))
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(_run_calibrated, [(s, cal) for s in scenarios], chunksize=4))
 
 
 def paper_scenarios(

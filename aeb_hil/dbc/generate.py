@@ -14,6 +14,7 @@ Layout conventions (AUTOSAR E2E profile 1/2 style, Intel byte order):
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -88,11 +89,28 @@ AUTH_TARGET = ((0, "None"), (1, "RemoteVehicle"), (2, "FrictionMap"))
 TYRE_STATUS = ((0, "Ok"), (1, "NotAvailable"), (2, "Fault"))
 GNSS_FIX = ((0, "NoFix"), (1, "Standalone"), (2, "Dgnss"), (3, "RtkFloat"), (4, "RtkFixed"))
 
+# AEB_Status.FaultFlags: bit -> (Python name, what the bit says); not a VAL_ table (a bit field)
+FAULT_FLAGS = (
+    (0, "SPEED", "speed"),
+    (1, "IMU", "IMU"),
+    (2, "RADAR", "radar"),
+    (3, "GNSS", "GNSS"),
+    (4, "V2X", "V2X"),
+    (5, "TYRE", "tyre"),
+    (6, "E2E", "E2E"),
+)
+
+
+def fault_flags_comment() -> str:
+    return "Bit " + ", ".join(f"{bit} {text}" for bit, _, text in FAULT_FLAGS)
+
+
 RADARS = (
     ("RadarF", "RADAR_FLR", 0x200, "front long-range radar (LRR), front centre"),
     ("RadarL", "RADAR_SRR_L", 0x210, "left short-range radar (SRR), front-left corner"),
     ("RadarR", "RADAR_SRR_R", 0x220, "right short-range radar (SRR), front-right corner"),
 )
+RADAR_MEMBER = {"RADAR_FLR": "FRONT", "RADAR_SRR_L": "LEFT", "RADAR_SRR_R": "RIGHT"}
 RADAR_SLOTS = 4
 WHEELS = (("FL", 0x300), ("FR", 0x301), ("RL", 0x302), ("RR", 0x303))
 
@@ -207,8 +225,9 @@ def tyre_messages() -> list[Msg]:
     ]
 
 
-def vehicle_messages() -> list[Msg]:
-    msgs = [
+def _ecu_messages() -> list[Msg]:
+    """The AEB ECU's own frames (what the DUT sends)."""
+    return [
         Msg(
             "AEB_BrakeRequest",
             0x0A0,
@@ -242,12 +261,7 @@ def vehicle_messages() -> list[Msg]:
                 Sig("ConfiguredSystem", 12, 2, choices=ACTIVE_SYSTEM, comment="--system"),
                 Sig("TtcValid", 14, 1, comment="1 = Ttc holds a value"),
                 Sig("AebTrigger", 16, 3, choices=AEB_TRIGGER, comment="What started braking"),
-                Sig(
-                    "FaultFlags",
-                    24,
-                    8,
-                    comment="Bit 0 speed, 1 IMU, 2 radar, 3 GNSS, 4 V2X, 5 tyre, 6 E2E",
-                ),
+                Sig("FaultFlags", 24, 8, comment=fault_flags_comment()),
                 Sig("Ttc", 32, 8, 0.02, 0.0, 0.0, 5.1, "s", comment="Crossing-point TTC"),
             ),
             ("VCU",),
@@ -267,6 +281,12 @@ def vehicle_messages() -> list[Msg]:
             ),
             ("V2X_GW",),
         ),
+    ]
+
+
+def _chassis_messages() -> list[Msg]:
+    """ESC, airbag unit (IMU), VCU, radar and Cyber Tyre frames."""
+    return [
         Msg(
             "ESC_VehicleSpeed",
             0x0C0,
@@ -343,6 +363,12 @@ def vehicle_messages() -> list[Msg]:
         ),
         *radar_messages(),
         *tyre_messages(),
+    ]
+
+
+def _gnss_v2x_messages() -> list[Msg]:
+    """GNSS receiver and 5G V2X gateway frames."""
+    return [
         Msg(
             "GNSS_Position",
             0x400,
@@ -444,7 +470,10 @@ def vehicle_messages() -> list[Msg]:
             ("AEB_ECU",),
         ),
     ]
-    return msgs
+
+
+def vehicle_messages() -> list[Msg]:
+    return [*_ecu_messages(), *_chassis_messages(), *_gnss_v2x_messages()]
 
 
 VEHICLE_NODES = (
@@ -594,7 +623,14 @@ def render(title: str, nodes: tuple[tuple[str, str], ...], msgs: list[Msg]) -> s
         for s in m.signals:
             if s.comment:
                 lines.append(f'CM_ SG_ {m.frame_id} {s.name} "{s.comment}";')
-    lines += [
+    lines += _attribute_lines(msgs)
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _attribute_lines(msgs: list[Msg]) -> list[str]:
+    """BA_DEF_, BA_DEF_DEF_, BA_ and VAL_ lines of a DBC."""
+    lines = [
         'BA_DEF_ BO_ "GenMsgCycleTime" INT 0 10000;',
         'BA_DEF_ BO_ "GenMsgSendType" ENUM "Cyclic","Event";',
         'BA_DEF_ BO_ "E2EProtected" ENUM "No","Yes";',
@@ -619,13 +655,136 @@ def render(title: str, nodes: tuple[tuple[str, str], ...], msgs: list[Msg]) -> s
             if s.choices:
                 vals = " ".join(f'{v} "{label}"' for v, label in s.choices)
                 lines.append(f"VAL_ {m.frame_id} {s.name} {vals} ;")
-    lines.append("")
+    return lines
+
+
+# ---------------------------------------------------------------------------------------------
+# enums.py: the VAL_ tables (and the naming facts of the message set) as Python
+# ---------------------------------------------------------------------------------------------
+# class name, its docstring, (message, signal) whose VAL_ table it is, the table
+ENUMS: tuple[tuple[str, str, tuple[tuple[str, str], ...], tuple[tuple[int, str], ...]], ...] = (
+    (
+        "AebState",
+        "Overall AEB function state.",
+        (("AEB_BrakeRequest", "AebState"),),
+        AEB_STATE,
+    ),
+    ("AebStage", "Braking stage of the request.", (("AEB_BrakeRequest", "AebStage"),), AEB_STAGE),
+    (
+        "ActiveSystem",
+        "Which AEB logic is configured / currently drives the request.",
+        (("AEB_BrakeRequest", "ActiveSystem"), ("AEB_Status", "ConfiguredSystem")),
+        ACTIVE_SYSTEM,
+    ),
+    ("AebTrigger", "What started the braking.", (("AEB_Status", "AebTrigger"),), AEB_TRIGGER),
+    (
+        "AuthTarget",
+        "What a V2X authenticator frame covers: its SecOC data ID.",
+        (("V2X_RemoteAuth", "AuthTarget"), ("V2X_MapAuth", "AuthTarget")),
+        AUTH_TARGET,
+    ),
+    (
+        "TyreStatus",
+        "Cyber Tyre sensor status.",
+        tuple((f"CyberTyre_{w}", "Status") for w, _ in WHEELS),
+        TYRE_STATUS,
+    ),
+    ("FixType", "GNSS fix quality.", (("GNSS_Position", "FixType"),), GNSS_FIX),
+    ("NodeId", "Lockstep node identifiers.", (("HIL_TickDone", "NodeId"),), HIL_NODE),
+    ("RunCommand", "Run control commands.", (("HIL_RunControl", "Command"),), HIL_COMMAND),
+    ("RunStatus", "Plant run status.", (("HIL_RunStatus", "Status"),), HIL_STATUS),
+    ("EndReason", "Why a run ended.", (("HIL_RunStatus", "EndReason"),), HIL_END),
+)
+
+
+def enum_member_name(label: str) -> str:
+    """DBC label (CamelCase) -> Python member name: ``TypeBProfile`` -> ``TYPE_B_PROFILE``,
+    ``TtcV2X`` -> ``TTC_V2X``."""
+    out = []
+    for i, ch in enumerate(label):
+        prev = label[i - 1] if i else ""
+        nxt = label[i + 1] if i + 1 < len(label) else ""
+        if i and ch.isupper() and (prev.islower() or (prev.isupper() and nxt.islower())):
+            out.append("_")
+        out.append(ch.upper())
+    return "".join(out)
+
+
+def render_enums() -> str:
+    lines = [
+        '"""The VAL_ tables of ``vehicle.dbc`` and ``hil.dbc`` as Python enumerations, and the'
+        " naming",
+        "facts of the message set (wheels, radars, object slots).",
+        "",
+        "GENERATED by ``python -m aeb_hil.dbc.generate`` from the same tables as the DBC files: do"
+        " not",
+        "edit; ``tests/unit/test_dbc.py`` checks that the committed file is what the generator"
+        " writes.",
+        '"""',
+        "",
+        "from __future__ import annotations",
+        "",
+        "from enum import IntEnum, IntFlag",
+        "",
+    ]
+    for name, doc, where, table in ENUMS:
+        signals = ", ".join(f"``{m}.{s}``" for m, s in where[:2])
+        more = f" (and {len(where) - 2} more)" if len(where) > 2 else ""
+        wrapped = textwrap.wrap(f"{doc} VAL_ of {signals}{more}.", 92)
+        wrapped[0] = '    """' + wrapped[0]
+        wrapped[-1] += '"""'
+        body = [f"    {t}".rstrip() if n else t for n, t in enumerate(wrapped)]
+        lines += ["", f"class {name}(IntEnum):", *body, ""]
+        lines += [f"    {enum_member_name(label)} = {value}" for value, label in table]
+        lines.append("")
+    lines += [
+        "",
+        "class FaultFlag(IntFlag):",
+        '    """Bits of ``AEB_Status.FaultFlags``: which input group is stale or corrupted."""',
+        "",
+    ]
+    lines += [f"    {name} = {1 << bit}  # bit {bit}" for bit, name, _ in FAULT_FLAGS]
+    lines += [
+        "",
+        "",
+        "class RadarSensor(IntEnum):",
+        '    """The three radars; each sends ``RADAR_SLOTS`` object frames'
+        ' ``<prefix>_Obj<slot>``."""',
+        "",
+    ]
+    members = [RADAR_MEMBER[node] for _, node, _, _ in RADARS]
+    for index, ((prefix, _, _, text), member) in enumerate(zip(RADARS, members, strict=True)):
+        lines.append(f"    {member} = {index}  # {prefix}: {text}")
+    lines += [
+        "",
+        "",
+        "RADAR_PREFIX: dict[RadarSensor, str] = {",
+        *(
+            f'    RadarSensor.{member}: "{prefix}",'
+            for (prefix, _, _, _), member in zip(RADARS, members, strict=True)
+        ),
+        "}",
+        f"RADAR_SLOTS = {RADAR_SLOTS}  # object frames per radar",
+        "#: the command line's names of the AEB systems (``--system``): ActiveSystem, kebab case",
+        "SYSTEM_NAMES: dict[str, ActiveSystem] = {",
+        *(
+            f'    "{enum_member_name(label).lower().replace("_", "-")}": '
+            f"ActiveSystem.{enum_member_name(label)},"
+            for _, label in ACTIVE_SYSTEM
+        ),
+        "}",
+        "WHEELS = ("
+        + ", ".join(f'"{w}"' for w, _ in WHEELS)
+        + ")  # order of every per-wheel tuple",
+        "",
+    ]
     return "\n".join(lines)
 
 
 def build() -> dict[str, str]:
     vehicle = vehicle_messages()
     return {
+        "enums.py": render_enums(),
         "vehicle.dbc": render(
             "aeb-hil vehicle bus: what a production intersection AEB ECU sees (500 kbit/s)",
             VEHICLE_NODES,

@@ -24,21 +24,36 @@ import hashlib
 import hmac
 import os
 from collections import Counter
-from enum import Enum, IntEnum
+from enum import Enum
 from pathlib import Path
+
+from aeb_hil.dbc.enums import AuthTarget
 
 KEY_ENV = "AEB_HIL_V2X_KEY"
 FRESHNESS_BITS = 24
 MAC_BITS = 32
-AUTH_FRAME = {1: "V2X_RemoteAuth", 2: "V2X_MapAuth"}  # AuthTarget -> its authenticator message
+#: AuthTarget -> its authenticator message
+AUTH_FRAME = {AuthTarget.REMOTE_VEHICLE: "V2X_RemoteAuth", AuthTarget.FRICTION_MAP: "V2X_MapAuth"}
+#: AuthTarget -> the frames it covers, in the order their payloads enter the MAC
+AUTHENTICATED: dict[AuthTarget, tuple[str, ...]] = {
+    AuthTarget.REMOTE_VEHICLE: ("V2X_RemotePos", "V2X_RemoteMotion"),
+    AuthTarget.FRICTION_MAP: ("V2X_FrictionMap",),
+}
+AUTHENTICATED_FRAMES = frozenset(name for names in AUTHENTICATED.values() for name in names)
 _FV_MASK = (1 << FRESHNESS_BITS) - 1
 
-
-class AuthTarget(IntEnum):
-    """What an authenticator frame covers (``VAL_`` of ``V2X_*Auth.AuthTarget``): its data ID."""
-
-    REMOTE_VEHICLE = 1
-    FRICTION_MAP = 2
+__all__ = [
+    "AUTHENTICATED",
+    "AUTHENTICATED_FRAMES",
+    "AUTH_FRAME",
+    "KEY_ENV",
+    "AuthStatus",
+    "AuthTarget",
+    "SecOcReceiver",
+    "SecOcSender",
+    "load_key",
+    "mac32",
+]
 
 
 class AuthStatus(Enum):

@@ -59,6 +59,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
+from aeb_hil.units import GRAVITY_MPS2
+
 __all__ = [
     "DRY_ASPHALT",
     "ICE",
@@ -73,7 +75,6 @@ __all__ = [
     "burckhardt_mu",
 ]
 
-GRAVITY_MPS2 = 9.81
 _Z90 = 1.2816  # one-sided 90 % standard-normal quantile, for the noise-corrected lower bound
 FloatArray = NDArray[np.float64]
 
@@ -379,13 +380,34 @@ class FrictionEstimator:
         Measurements with non-finite values or a time stamp not after the previous one are
         ignored (the previous estimate is returned unchanged).
         """
-        p = self.params
         if not _finite_measurement(m):
             return self._last
         wheels = np.maximum(np.asarray(m.wheel_speed_mps, dtype=float), 0.0)
-        kf = self._kf
+        filtered = self._speed_filter(m, wheels)
+        if filtered is None:
+            return self._last
+        dt, v, bias = filtered
+        p = self.params
+        # per-wheel braking slip λ = (v - ωr)/max(v, v_min)
+        slip_arr = np.clip((v - wheels) / max(v, p.min_speed_for_slip_mps), -1.0, 1.0)
+        slip: Quad = (
+            float(slip_arr[0]),
+            float(slip_arr[1]),
+            float(slip_arr[2]),
+            float(slip_arr[3]),
+        )
+        pair_slip, util, fz, source = self._utilisation(m, slip_arr, bias)
+        est = self._identification(m, dt, v, bias, slip, pair_slip, util, fz, source)
+        self._last = est
+        return est
 
-        # --- 1. Kalman filter: speed and accelerometer bias ---------------------------------
+    def _speed_filter(
+        self, m: FrictionMeasurement, wheels: FloatArray
+    ) -> tuple[float, float, float] | None:
+        """1. Kalman filter of vehicle speed and accelerometer bias: (dt, v, bias), or None for
+        a measurement not after the previous one."""
+        p = self.params
+        kf = self._kf
         if self._last_time_s is None or m.time_s - self._last_time_s > p.max_gap_s:
             # (re)initialise speed from the fastest wheel; keep a learnt bias across gaps
             kf.x[0, 0] = float(wheels.max())
@@ -396,7 +418,7 @@ class FrictionEstimator:
         else:
             dt = m.time_s - self._last_time_s
             if dt <= 0.0:
-                return self._last
+                return None
             # process: v_{k+1} = v_k + dt (ax_meas - b), b_{k+1} = b_k  (white accel noise,
             # random-walk bias): F = [[1, -dt], [0, 1]], B = [dt, 0]^T
             self._F[0, 1] = -dt
@@ -431,19 +453,14 @@ class FrictionEstimator:
         kf.update(self._z, R=self._R)
         if kf.x[0, 0] < 0.0:
             kf.x[0, 0] = 0.0  # no reversing: a braked vehicle stops
-        v = float(kf.x[0, 0])
-        bias = float(kf.x[1, 0])
+        return dt, float(kf.x[0, 0]), float(kf.x[1, 0])
 
-        # per-wheel braking slip λ = (v - ωr)/max(v, v_min)
-        slip_arr = np.clip((v - wheels) / max(v, p.min_speed_for_slip_mps), -1.0, 1.0)
-        slip: Quad = (
-            float(slip_arr[0]),
-            float(slip_arr[1]),
-            float(slip_arr[2]),
-            float(slip_arr[3]),
-        )
-
-        # --- 2. force estimator: utilisation u = -Fx/Fz per wheel ---------------------------
+    def _utilisation(
+        self, m: FrictionMeasurement, slip_arr: FloatArray, bias: float
+    ) -> tuple[FloatArray, FloatArray, FloatArray, str]:
+        """2. Force estimator: utilisation u = -Fx/Fz per wheel, paired with its slip.
+        Returns (slip, utilisation, Fz, force source)."""
+        p = self.params
         accel = m.ax_mps2 - bias
         pressure = np.array(
             [m.pressure_front_bar, m.pressure_front_bar, m.pressure_rear_bar, m.pressure_rear_bar]
@@ -470,8 +487,22 @@ class FrictionEstimator:
         self._last_slip = slip_arr
         self._last_accel = accel
         self._last_pressure = pressure
+        return pair_slip, util, fz, source
 
-        # --- 3. identification --------------------------------------------------------------
+    def _identification(
+        self,
+        m: FrictionMeasurement,
+        dt: float,
+        v: float,
+        bias: float,
+        slip: Quad,
+        pair_slip: FloatArray,
+        util: FloatArray,
+        fz: FloatArray,
+        source: str,
+    ) -> FrictionEstimate:
+        """3. Identification: store the (slip, utilisation) pairs, fit the reference shapes."""
+        p = self.params
         b = self._buf
         if dt > 0.0 and v >= p.min_identification_speed_mps:
             sel = (pair_slip >= p.slip_store_min) & (fz >= p.min_normal_force_n)
@@ -482,23 +513,20 @@ class FrictionEstimator:
             self._clear_window()
         fit = b.fit
         if fit is None:
-            est = self._unknown(v, bias, slip, source)
-        else:
-            age = max(m.time_s - b.latest_s, 0.0)
-            c_age = max(0.0, 1.0 - age / p.memory_s)
-            est = FrictionEstimate(
-                True,
-                fit.mu,
-                min(max(fit.confidence_no_age * c_age, 0.0), 1.0),
-                v,
-                bias,
-                slip,
-                fit.lower_bound,
-                fit.curve,
-                source,
-            )
-        self._last = est
-        return est
+            return self._unknown(v, bias, slip, source)
+        age = max(m.time_s - b.latest_s, 0.0)
+        c_age = max(0.0, 1.0 - age / p.memory_s)
+        return FrictionEstimate(
+            True,
+            fit.mu,
+            min(max(fit.confidence_no_age * c_age, 0.0), 1.0),
+            v,
+            bias,
+            slip,
+            fit.lower_bound,
+            fit.curve,
+            source,
+        )
 
     # ---------------------------------------------------------------------------------------
     def _normal_force(self, m: FrictionMeasurement, accel_mps2: float) -> FloatArray:

@@ -3,31 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 
-import can
+from aeb_hil.bus.errors import USER_ERRORS, report_error
+from aeb_hil.hil_runner import bus_cmd, busload, commands, trace, vm_cmd
 
-from aeb_hil.dbc.codec import DbcError
-from aeb_hil.hil_runner.errors import HilError
-
-# module name -> it defines register(subparsers) adding one or more subcommands
-SUBCOMMAND_MODULES = (
-    "aeb_hil.hil_runner.transport",  # hil bus
-    "aeb_hil.hil_runner.busload",  # hil busload
-    "aeb_hil.hil_runner.trace",  # hil trace record|decode|stats
-    "aeb_hil.hil_runner.commands",  # hil run|sweep|report
-    "aeb_hil.hil_runner.vm",  # hil vm: a command next to a real vcan0 in a QEMU guest
-)
-
-#: exceptions reported as "error: ..." with exit status 1 (a traceback only with --debug)
-USER_ERRORS: tuple[type[BaseException], ...] = (
-    HilError,
-    DbcError,
-    can.CanError,
-    OSError,
-    ValueError,
+# each defines register(subparsers), adding one or more subcommands
+SUBCOMMANDS = (
+    bus_cmd,  # hil bus
+    busload,  # hil busload
+    trace,  # hil trace record|decode|stats
+    commands,  # hil run|sweep|report
+    vm_cmd,  # hil vm: a command next to a real vcan0 in a QEMU guest
 )
 
 
@@ -38,24 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name != name:  # a real import problem inside the module
-                raise
-            continue
+    for module in SUBCOMMANDS:
         module.register(sub)
     return parser
-
-
-def report_error(exc: BaseException, debug: bool) -> int:
-    """Print ``error: ...`` (or re-raise with --debug) and return the exit status."""
-    if debug:
-        raise exc
-    text = str(exc).strip() or type(exc).__name__
-    print(f"error: {text.splitlines()[0]}", file=sys.stderr)
-    return 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

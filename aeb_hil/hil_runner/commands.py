@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.scenario import FIELDS, MODES, RADARS, SYSTEMS, VARIANTS, Scenario
 from aeb_hil.hil_runner.sweep import (
     EXECUTORS,
@@ -31,7 +31,7 @@ def _positive_int(text: str) -> int:
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from aeb_hil.hil_runner.transport import add_bus_arguments
+    from aeb_hil.bus.config import add_bus_arguments
 
     p = sub.add_parser("run", help="one closed-loop run", description="One closed-loop run.")
     p.add_argument("--system", choices=SYSTEMS, default="type-a")
@@ -113,8 +113,8 @@ def _check_suffix(path: Path | None) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from aeb_hil.bus.config import bus_config_from_args
     from aeb_hil.hil_runner.sim import run
-    from aeb_hil.hil_runner.transport import bus_config_from_args
 
     _check_suffix(args.trace)
     scenario = Scenario(

@@ -30,12 +30,13 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.sweep import GRIDS
 from aeb_hil.hil_runner.verdict import STOP_SPEED_MPS
+from aeb_hil.units import GRAVITY_MPS2, KPH_PER_MPS
 
-G_MPS2 = 9.80665  # standard gravity: friction-limited deceleration mu * g
-KPH_PER_MPS = 3.6
+G_MPS2 = GRAVITY_MPS2  # friction-limited deceleration mu * g, as the models compute it
+
 SAVE_DPI = 110
 SAVE_FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 SERIES_KEYS = (
@@ -132,7 +133,6 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
     """Figure of one run: decel request vs actual, speed vs distance, brake pedal command."""
     s = series_arrays(record)
     t, dist = s["t_s"], s["ego_front_to_conflict_m"]
-    speed_kph = s["ego_speed_mps"] * KPH_PER_MPS
     collision = bool(record.get("collision"))
 
     fig = Figure(figsize=(13.0, 7.2), layout="constrained")
@@ -150,76 +150,13 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
     if collision or stop_i == 0:
         stop_i = None
 
-    # (a) desired vs actual deceleration, as the paper's "Desired Deceleration vs Actual"
-    ax_decel.plot(
-        t,
-        s["decel_request_mps2"],
-        drawstyle="steps-post",
-        color="C1",
-        lw=1.8,
-        label="requested (desired)",
-    )
-    ax_decel.plot(t, s["ego_decel_mps2"], color="C0", lw=1.2, label="actual (ego)")
-    mu = record.get("mu")
-    if isinstance(mu, int | float) and mu > 0:
-        ax_decel.axhline(
-            mu * G_MPS2,
-            color="0.4",
-            ls=":",
-            lw=1.0,
-            label=f"friction limit μ·g = {mu * G_MPS2:.2f} m/s²",
-        )
-    top = float(np.nanmax(np.concatenate([s["decel_request_mps2"], s["ego_decel_mps2"], [1.0]])))
-    if isinstance(mu, int | float) and mu > 0:
-        top = max(top, mu * G_MPS2)
-    ax_decel.set_ylim(top=1.35 * top)  # headroom for the legend above the curves
-    ax_decel.set_ylabel("deceleration [m/s²]")
-    ax_decel.set_title("Desired vs actual deceleration", fontsize=11)
-    ax_decel.tick_params(labelbottom=False)
-
-    ax_pedal.plot(t, s["brake_pedal_cmd"], drawstyle="steps-post", color="C2", lw=1.4)
-    ax_pedal.set_ylim(-0.05, 1.05)
-    ax_pedal.set_xlabel("time [s]")
-    ax_pedal.set_ylabel("brake pedal cmd [0..1]")
-    ax_pedal.set_title("Brake pedal command", fontsize=11)
-
-    # (b) ego velocity vs distance to the collision point; x decreases toward the point at 0
-    ax_speed.plot(dist, speed_kph, color="C0", lw=1.6, label="ego speed")
-    ax_speed.axvline(0.0, color="k", lw=1.0, ls="--", label="conflict point (0 m)")
-    if brake_i is not None and brake_d is not None:
-        label = f"braking starts {float(brake_d):.1f} m before the conflict point"
-        ax_speed.plot(dist[brake_i], speed_kph[brake_i], "v", ms=9, color="C1", label=label)
-        ax_speed.axvline(float(brake_d), color="C1", lw=0.8, ls=":")
-        for ax in (ax_decel, ax_pedal):
-            ax.axvline(t[brake_i], color="C1", lw=0.8, ls=":")
-    if stop_i is not None:
-        label = f"stopped {dist[stop_i]:.1f} m before the conflict point"
-        stop_m = record.get("stop_distance_m")
-        if stop_m is not None:
-            label += f"\n({float(stop_m):.2f} m short of the target's path)"
-        ax_speed.plot(
-            dist[stop_i], speed_kph[stop_i], "s", ms=8, color="C2", label=label, clip_on=False
-        )
-        for ax in (ax_decel, ax_pedal):
-            ax.axvline(t[stop_i], color="C2", lw=0.8, ls=":")
-    if collision:
-        label = f"collision: impact at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
-        ax_speed.plot(dist[-1], speed_kph[-1], "X", ms=11, color=RED, label=label)
-    elif stop_i is None:  # neither stopped nor hit: the run ended, e.g. the target cleared
-        reason = record.get("end_reason") or "end"
-        label = f"run ends ({reason}): {speed_kph[-1]:.1f} km/h, {dist[-1]:.1f} m to go"
-        ax_speed.plot(dist[-1], speed_kph[-1], "o", ms=7, mfc="white", color="C0", label=label)
-    finite = dist[np.isfinite(dist)]
-    if finite.size:
-        hi = max(float(finite.max()), 1.0)
-        lo = min(float(finite.min()), 0.0)
-        pad = 0.03 * (hi - lo)
-        ax_speed.set_xlim(hi + pad, lo - pad)  # decreasing: the ego drives to the right
-    ax_speed.set_ylim(bottom=0.0, top=max(1.0, float(np.nanmax(speed_kph)) * 1.08))
-    ax_speed.set_xlabel("ego front to conflict point [m]  (decreasing →)")
-    ax_speed.set_ylabel("ego speed [km/h]")
-    ax_speed.set_title("Ego velocity vs distance to the conflict point", fontsize=11)
-
+    _decel_panel(ax_decel, s, record.get("mu"))
+    _pedal_panel(ax_pedal, s)
+    _speed_panel(ax_speed, s, record, brake_i, stop_i)
+    for i, color in ((brake_i, "C1"), (stop_i, "C2")):
+        if i is not None:
+            for ax in (ax_decel, ax_pedal):
+                ax.axvline(t[i], color=color, lw=0.8, ls=":")
     for ax in (ax_decel, ax_pedal, ax_speed):
         ax.grid(True, alpha=0.3)
     ax_decel.legend(loc="upper left", fontsize=8, framealpha=0.9)
@@ -233,6 +170,84 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
         fontweight="bold",
     )
     return fig
+
+
+def _decel_panel(ax: Axes, s: Mapping[str, np.ndarray], mu: Any) -> None:
+    """(a) desired vs actual deceleration, as the paper's "Desired Deceleration vs Actual"."""
+    t = s["t_s"]
+    ax.plot(
+        t,
+        s["decel_request_mps2"],
+        drawstyle="steps-post",
+        color="C1",
+        lw=1.8,
+        label="requested (desired)",
+    )
+    ax.plot(t, s["ego_decel_mps2"], color="C0", lw=1.2, label="actual (ego)")
+    top = float(np.nanmax(np.concatenate([s["decel_request_mps2"], s["ego_decel_mps2"], [1.0]])))
+    if isinstance(mu, int | float) and mu > 0:
+        ax.axhline(
+            mu * G_MPS2,
+            color="0.4",
+            ls=":",
+            lw=1.0,
+            label=f"friction limit μ·g = {mu * G_MPS2:.2f} m/s²",
+        )
+        top = max(top, mu * G_MPS2)
+    ax.set_ylim(top=1.35 * top)  # headroom for the legend above the curves
+    ax.set_ylabel("deceleration [m/s²]")
+    ax.set_title("Desired vs actual deceleration", fontsize=11)
+    ax.tick_params(labelbottom=False)
+
+
+def _pedal_panel(ax: Axes, s: Mapping[str, np.ndarray]) -> None:
+    ax.plot(s["t_s"], s["brake_pedal_cmd"], drawstyle="steps-post", color="C2", lw=1.4)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("brake pedal cmd [0..1]")
+    ax.set_title("Brake pedal command", fontsize=11)
+
+
+def _speed_panel(
+    ax: Axes,
+    s: Mapping[str, np.ndarray],
+    record: Mapping[str, Any],
+    brake_i: int | None,
+    stop_i: int | None,
+) -> None:
+    """(b) ego velocity vs distance to the collision point; x decreases toward the point at 0."""
+    dist = s["ego_front_to_conflict_m"]
+    speed_kph = s["ego_speed_mps"] * KPH_PER_MPS
+    brake_d = record.get("brake_start_distance_m")
+    ax.plot(dist, speed_kph, color="C0", lw=1.6, label="ego speed")
+    ax.axvline(0.0, color="k", lw=1.0, ls="--", label="conflict point (0 m)")
+    if brake_i is not None and brake_d is not None:
+        label = f"braking starts {float(brake_d):.1f} m before the conflict point"
+        ax.plot(dist[brake_i], speed_kph[brake_i], "v", ms=9, color="C1", label=label)
+        ax.axvline(float(brake_d), color="C1", lw=0.8, ls=":")
+    if stop_i is not None:
+        label = f"stopped {dist[stop_i]:.1f} m before the conflict point"
+        stop_m = record.get("stop_distance_m")
+        if stop_m is not None:
+            label += f"\n({float(stop_m):.2f} m short of the target's path)"
+        ax.plot(dist[stop_i], speed_kph[stop_i], "s", ms=8, color="C2", label=label, clip_on=False)
+    if record.get("collision"):
+        label = f"collision: impact at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
+        ax.plot(dist[-1], speed_kph[-1], "X", ms=11, color=RED, label=label)
+    elif stop_i is None:  # neither stopped nor hit: the run ended, e.g. the target cleared
+        reason = record.get("end_reason") or "end"
+        label = f"run ends ({reason}): {speed_kph[-1]:.1f} km/h, {dist[-1]:.1f} m to go"
+        ax.plot(dist[-1], speed_kph[-1], "o", ms=7, mfc="white", color="C0", label=label)
+    finite = dist[np.isfinite(dist)]
+    if finite.size:
+        hi = max(float(finite.max()), 1.0)
+        lo = min(float(finite.min()), 0.0)
+        pad = 0.03 * (hi - lo)
+        ax.set_xlim(hi + pad, lo - pad)  # decreasing: the ego drives to the right
+    ax.set_ylim(bottom=0.0, top=max(1.0, float(np.nanmax(speed_kph)) * 1.08))
+    ax.set_xlabel("ego front to conflict point [m]  (decreasing →)")
+    ax.set_ylabel("ego speed [km/h]")
+    ax.set_title("Ego velocity vs distance to the conflict point", fontsize=11)
 
 
 def plot_run(record: dict[str, Any], path: Path) -> None:

@@ -56,7 +56,7 @@ def pytest_configure(config: pytest.Config) -> None:
 def hil_bus_config(request: pytest.FixtureRequest) -> dict[str, Any] | None:
     """The bus the bench uses: the options, else python-can's environment/config, else the
     default (vcan0 when it exists, else a private loopback broker per run)."""
-    from aeb_hil.hil_runner.transport import BusConfig
+    from aeb_hil.bus.config import BusConfig
 
     interface = request.config.getoption("--hil-interface")
     channel = request.config.getoption("--hil-channel")
@@ -75,7 +75,8 @@ def hil_bus_config(request: pytest.FixtureRequest) -> dict[str, Any] | None:
 @pytest.fixture
 def hil_bus(hil_bus_config: dict[str, Any] | None) -> Iterator[can.BusABC]:
     """An open bus of the bench (vcan0 / can0 / the broker) for your own frames and asserts."""
-    from aeb_hil.hil_runner.transport import default_bus_session, open_bus
+    from aeb_hil.bus.broker import default_bus_session
+    from aeb_hil.bus.config import open_bus
 
     with default_bus_session(hil_bus_config) as config, open_bus(config) as bus:
         yield bus

@@ -24,7 +24,7 @@ from typing import Any
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.plots import (
     group_key,
     group_runs,
@@ -136,8 +136,7 @@ def verdict_html(record: Mapping[str, Any]) -> str:
 
 
 # ------------------------------------------------------------------------------------ load input
-def load_result(path: Path) -> tuple[str, dict[str, Any]]:
-    """``("run" | "sweep", data)`` of one result JSON; :class:`HilError` naming the file if bad."""
+def _read_json(path: Path) -> Any:
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -152,6 +151,12 @@ def load_result(path: Path) -> tuple[str, dict[str, Any]]:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise HilError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    return data
+
+
+def load_result(path: Path) -> tuple[str, dict[str, Any]]:
+    """``("run" | "sweep", data)`` of one result JSON; :class:`HilError` naming the file if bad."""
+    data = _read_json(path)
     if not isinstance(data, dict):
         raise HilError(f"{path}: neither a run nor a sweep result (top level is not an object)")
     if "runs" in data:

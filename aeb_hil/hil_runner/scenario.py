@@ -1,4 +1,10 @@
-"""What one closed-loop run is: the scenario the runner hands to the plant and the ECU."""
+"""What one closed-loop run is: the scenario the runner hands to the plant and the ECU.
+
+Speeds in km/h and latency in ms, as the CLI and the result JSON give them. The plant's
+physical ranges (speeds, friction, geometry) are validated once, by the plant's own
+configuration (:class:`aeb_hil.plant.config.PlantConfig` and the world it builds); a scenario
+reports a violation under its own field name.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +12,33 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-SYSTEMS = ("none", "radar", "type-a", "type-b")
-FIELDS = ("open", "obstructed")
+from aeb_hil.dbc.enums import SYSTEM_NAMES
+from aeb_hil.plant.config import GnssModeName, PlantConfig, Radar, Variant
+from aeb_hil.plant.world import Field
+from aeb_hil.units import kph_to_mps
+
+SYSTEMS = tuple(SYSTEM_NAMES)
+FIELDS = tuple(Field)
 MODES = ("inprocess", "lockstep", "realtime")
-GNSS_MODES = ("rtk", "standalone")
+GNSS_MODES = tuple(GnssModeName)
 # the target's motion: a collision course, or a nuisance case that must never make the AEB brake
-VARIANTS = ("collision", "ahead", "behind", "parallel", "stops", "away")
-RADARS = ("front", "left", "right")
-MAX_KPH = 200.0
+VARIANTS = tuple(Variant)
+RADARS = tuple(Radar)
+MAX_LATENCY_MS = 1000.0
+MAX_DURATION_S = 600.0
+MAX_OFFSET_S = 10.0
+
+# plant config field -> the scenario field a user set it with
+_SCENARIO_NAME = {
+    "ego_speed_mps": "ego_kph",
+    "target_speed_mps": "target_kph",
+    "mu": "mu",
+    "mu_map": "mu_map",
+    "latency_s": "latency_ms",
+    "loss": "loss",
+    "gnss_outage_s": "gnss_outage_s",
+    "offset_s": "offset_s",
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,25 +69,51 @@ class Scenario:
         _choice("mode", self.mode, MODES)
         _choice("gnss_mode", self.gnss_mode, GNSS_MODES)
         _choice("variant", self.variant, VARIANTS)
-        _in_range("offset_s", self.offset_s, 0.0, 10.0)
-        if self.gnss_outage_s is not None:
-            _in_range("gnss_outage_s", self.gnss_outage_s, 0.0, 600.0)
         if self.radar_dropout is not None:
             _choice("radar_dropout", self.radar_dropout, RADARS)
-        _in_range("mu", self.mu, 0.0, 1.5, low_open=True)
+        _in_range("latency_ms", self.latency_ms, 0.0, MAX_LATENCY_MS)
+        _in_range("max_duration_s", self.max_duration_s, 0.0, MAX_DURATION_S, low_open=True)
+        _in_range("offset_s", self.offset_s, 0.0, MAX_OFFSET_S)
+        if self.gnss_outage_s is not None:
+            _in_range("gnss_outage_s", self.gnss_outage_s, 0.0, MAX_DURATION_S)
+        for name in ("mu", "ego_kph", "target_kph", "loss"):
+            _finite(name, getattr(self, name))
         if self.mu_map is not None:
-            _in_range("mu_map", self.mu_map, 0.0, 1.5, low_open=True)
-        _in_range("ego_kph", self.ego_kph, 0.0, MAX_KPH, low_open=True)
-        _in_range("target_kph", self.target_kph, 0.0, MAX_KPH, low_open=True)
-        _in_range("latency_ms", self.latency_ms, 0.0, 1000.0)
-        _in_range("loss", self.loss, 0.0, 1.0)
-        _in_range("max_duration_s", self.max_duration_s, 0.0, 600.0, low_open=True)
-        if not isinstance(self.seed, int) or self.seed < 0:
+            _finite("mu_map", self.mu_map)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: must be a non-negative integer, got {self.seed!r}")
+        try:
+            self.plant_config()
+        except ValueError as exc:
+            text = str(exc)
+            plant_name = text.split(":")[0].split(" ")[0]
+            name = _SCENARIO_NAME.get(plant_name, plant_name)
+            value = getattr(self, name, None)
+            raise ValueError(f"{name}: {value!r} is out of range ({text})") from None
 
     @property
     def effective_mu_map(self) -> float:
         return self.mu if self.mu_map is None else self.mu_map
+
+    def plant_config(self, v2x_key: bytes | None = None) -> PlantConfig:
+        """The plant's configuration of this scenario (SI units)."""
+        return PlantConfig(
+            ego_speed_mps=kph_to_mps(self.ego_kph),
+            target_speed_mps=kph_to_mps(self.target_kph),
+            field=self.field,
+            mu=self.mu,
+            mu_map=self.effective_mu_map,
+            latency_s=self.latency_ms / 1000.0,
+            loss=self.loss,
+            seed=self.seed,
+            gnss_mode=self.gnss_mode,
+            max_duration_s=self.max_duration_s,
+            v2x_key=v2x_key,
+            variant=self.variant,
+            offset_s=self.offset_s,
+            gnss_outage_s=self.gnss_outage_s,
+            radar_dropout=self.radar_dropout,
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -81,9 +132,13 @@ def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{name}: {value!r} is not one of {', '.join(allowed)}")
 
 
+def _finite(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{name}: {value!r} is not a finite number")
+
+
 def _in_range(name: str, value: float, lo: float, hi: float, *, low_open: bool = False) -> None:
-    ok = isinstance(value, int | float) and math.isfinite(value)
-    ok = ok and (value > lo if low_open else value >= lo) and value <= hi
-    if not ok:
+    _finite(name, value)
+    if not ((value > lo if low_open else value >= lo) and value <= hi):
         bracket = "(" if low_open else "["
         raise ValueError(f"{name}: {value!r} outside {bracket}{lo:g}, {hi:g}]")

@@ -16,7 +16,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.scenario import Scenario
 
 GRIDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
@@ -29,10 +29,16 @@ GRIDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
 EXECUTORS = ("local", "dask", "ray")
 NUISANCE_VARIANTS = ("ahead", "behind", "parallel", "stops", "away")
 NUISANCE_SPEEDS_KPH = (20.0, 40.0, 60.0)
+
+
+def _changes(**values: object) -> dict[str, object]:
+    return values
+
+
 # the fault table: (label, changes to a 60/60 km/h run)
 FAULTS: tuple[tuple[str, dict[str, object]], ...] = (
-    *((f"5G loss {int(p * 100)} %", {"loss": p}) for p in (0.0, 0.1, 0.3, 0.5)),
-    *((f"5G latency {ms} ms", {"latency_ms": float(ms)}) for ms in (10, 50, 100, 200)),
+    *((f"5G loss {int(p * 100)} %", _changes(loss=p)) for p in (0.0, 0.1, 0.3, 0.5)),
+    *((f"5G latency {ms} ms", _changes(latency_ms=float(ms))) for ms in (10, 50, 100, 200)),
     ("GNSS outage from 1 s", {"gnss_outage_s": 1.0}),
     ("right radar drops out", {"radar_dropout": "right"}),
     ("front radar drops out", {"radar_dropout": "front"}),

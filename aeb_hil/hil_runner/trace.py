@@ -27,6 +27,8 @@ from typing import Any
 import can
 import numpy as np
 
+from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
+from aeb_hil.bus.errors import HilError
 from aeb_hil.dbc.codec import (
     BITRATE_BPS,
     COUNTER_MODULO,
@@ -37,8 +39,6 @@ from aeb_hil.dbc.codec import (
     Frame,
 )
 from aeb_hil.hil_runner.busload import MAX_CLASSIC_DLC, frame_bits_worst_case
-from aeb_hil.hil_runner.errors import HilError
-from aeb_hil.hil_runner.transport import add_bus_arguments, bus_config_from_args, open_bus
 
 TRACE_SUFFIXES = (".log", ".asc", ".blf")
 LOG_CHANNEL = "can0"  # channel name written to .log lines of frames that carry none (remote bus)

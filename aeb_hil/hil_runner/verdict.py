@@ -1,6 +1,6 @@
 """Judge a run from the plant's ground truth (pure, numpy): the result JSON of one run.
 
-Definitions (ARCHITECTURE.md "Judging a run"):
+Definitions (docs/architecture.md, "Judging a run"):
 - collision: the two vehicle rectangles overlap at some instant;
 - impact_speed_kph: ego speed at the first overlap (0.0 when there was none: the Euro NCAP
   CCCscp pass criterion is an impact speed of 0);
@@ -23,8 +23,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from aeb_hil.plant.truth import STOP_SPEED_MPS
+from aeb_hil.units import mps_to_kph
+
 Array = npt.NDArray[np.float64]
-STOP_SPEED_MPS = 0.05
+
 JERK_WINDOW_S = 0.010
 
 
@@ -91,7 +94,7 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
     gap = rectangle_gap(ego, target)
     hit = np.flatnonzero(gap <= 0.0)
     collision = hit.size > 0
-    impact_speed_kph = float(ego_speed[hit[0]] * 3.6) if collision else 0.0
+    impact_speed_kph = mps_to_kph(float(ego_speed[hit[0]])) if collision else 0.0
 
     front_to_conflict = np.asarray(truth["ego_front_to_conflict_m"], dtype=float)
     front_to_path = np.asarray(truth["ego_front_to_path_m"], dtype=float)

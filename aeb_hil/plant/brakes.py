@@ -220,18 +220,16 @@ def initial_state(params: BrakeParams, dt_s: float = 0.001) -> BrakeState:
     )
 
 
-def step(
-    state: BrakeState, inputs: BrakeInputs, params: BrakeParams, dt_s: float
-) -> tuple[BrakeState, BrakeOutputs]:
-    """Advance the hydraulics and the ABS by ``dt_s``."""
-    pedal = inputs.pedal
+def _master_pressure(
+    state: BrakeState, pedal: float, params: BrakeParams, dt_s: float
+) -> tuple[tuple[float, ...], float]:
+    """Dead time (FIFO delay line, oldest first), then eq. B1: first-order lag with rate limit.
+    Returns the new delay line and master-cylinder pressure."""
     if pedal < 0.0:
         pedal = 0.0
     elif pedal > 1.0:
         pedal = 1.0
     demand = pedal * params.max_pressure_bar
-
-    # Dead time: FIFO delay line (oldest first).
     line = state.delay_line_bar
     n = _delay_samples(params, dt_s)
     if len(line) != n:
@@ -242,8 +240,6 @@ def step(
         line = (*line[1:], demand)
     else:
         delayed = demand
-
-    # eq. B1: first-order lag with rate limit.
     p = state.master_pressure_bar
     dp = (delayed - p) * (1.0 - math.exp(-dt_s / params.time_constant_s))
     max_dp = params.rate_limit_bar_per_s * dt_s
@@ -256,6 +252,82 @@ def step(
         p_master = 0.0
     elif p_master > params.max_pressure_bar:
         p_master = params.max_pressure_bar
+    return line, p_master
+
+
+def _abs_mode(mode: int, slip: float, accel_mps2: float, params: BrakeParams) -> tuple[int, bool]:
+    """The ABS decision of one wheel at a control cycle: (new mode, newly activated)."""
+    if mode == ABS_DUMP:
+        # Release until the wheel spins up again.
+        return (ABS_HOLD if accel_mps2 > params.abs_reaccel_mps2 else mode), False
+    if mode == ABS_HOLD:
+        if accel_mps2 <= params.abs_reaccel_mps2:
+            # Re-acceleration is over: release more if the slip is still too high, otherwise
+            # start the slow re-apply.
+            return (ABS_DUMP if slip > params.abs_slip_upper else ABS_APPLY), False
+        return (ABS_APPLY if slip < params.abs_slip_lower else mode), False
+    if slip > params.abs_slip_upper:
+        # PASSIVE or APPLY: the wheel passed the peak of the μ-slip curve.
+        return ABS_DUMP, True
+    return mode, False
+
+
+def _abs_wheels(
+    state: BrakeState,
+    inputs: BrakeInputs,
+    params: BrakeParams,
+    p_master: float,
+    regulate: bool,
+    decide: bool,
+    dt_s: float,
+) -> tuple[Quad, QuadInt, tuple[bool, bool, bool, bool]]:
+    """Wheel-cylinder pressures, ABS modes and activity when some wheel is under ABS control."""
+    dump_dp = params.abs_dump_rate_bar_per_s * dt_s
+    apply_dp = params.abs_apply_rate_bar_per_s * dt_s
+    max_dp = params.rate_limit_bar_per_s * dt_s
+    pressures: list[float] = [0.0, 0.0, 0.0, 0.0]
+    modes: list[int] = [ABS_PASSIVE, ABS_PASSIVE, ABS_PASSIVE, ABS_PASSIVE]
+    actives: list[bool] = [False, False, False, False]
+    for i in range(4):
+        pw = state.wheel_pressure_bar[i]
+        if pw > p_master:
+            pw = p_master
+        active = state.abs_active[i] and regulate and p_master > 0.0
+        mode = state.abs_mode[i] if active else ABS_PASSIVE
+        if regulate and decide:
+            mode, activated = _abs_mode(
+                mode, inputs.wheel_slip[i], inputs.wheel_accel_mps2[i], params
+            )
+            active = active or activated
+        if mode == ABS_DUMP:
+            pw -= dump_dp
+            if pw < 0.0:
+                pw = 0.0
+        elif mode == ABS_APPLY:
+            pw += apply_dp
+            if pw > p_master:
+                pw = p_master
+        elif mode == ABS_PASSIVE and pw < p_master:
+            # PASSIVE: the inlet valve is open; the wheel cylinder fills at the hydraulic rate
+            # (after an ABS cycle it may lag the master cylinder, otherwise it equals it).
+            pw += max_dp
+            if pw > p_master:
+                pw = p_master
+        pressures[i] = pw
+        modes[i] = mode
+        actives[i] = active
+    return (
+        (pressures[0], pressures[1], pressures[2], pressures[3]),
+        (modes[0], modes[1], modes[2], modes[3]),
+        (actives[0], actives[1], actives[2], actives[3]),
+    )
+
+
+def step(
+    state: BrakeState, inputs: BrakeInputs, params: BrakeParams, dt_s: float
+) -> tuple[BrakeState, BrakeOutputs]:
+    """Advance the hydraulics and the ABS by ``dt_s``."""
+    line, p_master = _master_pressure(state, inputs.pedal, params, dt_s)
 
     # ABS, per wheel.
     regulate = params.abs_enabled and inputs.speed_mps >= params.abs_min_speed_mps
@@ -266,7 +338,6 @@ def step(
         timer = 0.0
     wp = state.wheel_pressure_bar
     p_prev = state.master_pressure_bar
-    slips = inputs.wheel_slip
     act = state.abs_active
     if (
         not (act[0] or act[1] or act[2] or act[3])
@@ -274,66 +345,16 @@ def step(
         and wp[1] == p_prev
         and wp[2] == p_prev
         and wp[3] == p_prev
-        and (not (regulate and decide) or max(slips) <= params.abs_slip_upper)
+        and (not (regulate and decide) or max(inputs.wheel_slip) <= params.abs_slip_upper)
     ):
         # Fast path: no wheel under ABS control; the wheel cylinders follow the master cylinder.
         wheel_p: Quad = (p_master, p_master, p_master, p_master)
         mode_t: QuadInt = _PASSIVE4
         active_t = _INACTIVE4
     else:
-        dump_dp = params.abs_dump_rate_bar_per_s * dt_s
-        apply_dp = params.abs_apply_rate_bar_per_s * dt_s
-        upper = params.abs_slip_upper
-        lower = params.abs_slip_lower
-        reaccel = params.abs_reaccel_mps2
-        pressures: list[float] = [0.0, 0.0, 0.0, 0.0]
-        modes: list[int] = [ABS_PASSIVE, ABS_PASSIVE, ABS_PASSIVE, ABS_PASSIVE]
-        actives: list[bool] = [False, False, False, False]
-        for i in range(4):
-            pw = state.wheel_pressure_bar[i]
-            if pw > p_master:
-                pw = p_master
-            active = state.abs_active[i] and regulate and p_master > 0.0
-            mode = state.abs_mode[i] if active else ABS_PASSIVE
-            if regulate and decide:
-                slip = inputs.wheel_slip[i]
-                accel = inputs.wheel_accel_mps2[i]
-                if mode == ABS_DUMP:
-                    # Release until the wheel spins up again.
-                    if accel > reaccel:
-                        mode = ABS_HOLD
-                elif mode == ABS_HOLD:
-                    if accel <= reaccel:
-                        # Re-acceleration is over: release more if the slip is still too high,
-                        # otherwise start the slow re-apply.
-                        mode = ABS_DUMP if slip > upper else ABS_APPLY
-                    elif slip < lower:
-                        mode = ABS_APPLY
-                elif slip > upper:
-                    # PASSIVE or APPLY: the wheel passed the peak of the μ-slip curve.
-                    mode = ABS_DUMP
-                    active = True
-            if mode == ABS_DUMP:
-                pw -= dump_dp
-                if pw < 0.0:
-                    pw = 0.0
-            elif mode == ABS_APPLY:
-                pw += apply_dp
-                if pw > p_master:
-                    pw = p_master
-            elif mode == ABS_PASSIVE and pw < p_master:
-                # PASSIVE: the inlet valve is open; the wheel cylinder fills at the hydraulic rate
-                # (after an ABS cycle it may lag the master cylinder, otherwise it equals it).
-                pw += max_dp
-                if pw > p_master:
-                    pw = p_master
-            pressures[i] = pw
-            modes[i] = mode
-            actives[i] = active
-
-        wheel_p = (pressures[0], pressures[1], pressures[2], pressures[3])
-        mode_t = (modes[0], modes[1], modes[2], modes[3])
-        active_t = (actives[0], actives[1], actives[2], actives[3])
+        wheel_p, mode_t, active_t = _abs_wheels(
+            state, inputs, params, p_master, regulate, decide, dt_s
+        )
 
     kf = params.front_gain_nm_per_bar
     kr = params.rear_gain_nm_per_bar

@@ -67,11 +67,6 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def heading_vector(heading_rad: float) -> Vec2:
-    """Unit vector pointing along ``heading_rad``."""
-    return (math.cos(heading_rad), math.sin(heading_rad))
-
-
 def front_center(pose: Pose) -> Vec2:
     """Centre of the front bumper (origin of the ego frame) in the global frame."""
     half = 0.5 * pose.length_m

@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import IntEnum, StrEnum
+from enum import StrEnum
 from typing import Generic, TypeVar, cast
 
 import numpy as np
 
-from aeb_hil.ecu_emulator.logic.enums import RadarSensor, TyreStatus
+from aeb_hil.dbc.enums import WHEELS, FixType, RadarSensor, TyreStatus
 from aeb_hil.plant.geometry import (
     Polygon,
     Pose,
@@ -165,7 +165,7 @@ def _line_param(ox: float, oy: float, dx: float, dy: float, a: Vec2, ex: float, 
     return ((ox - a[0]) * dy - (oy - a[1]) * dx) / denom
 
 
-def radar_visible_point(
+def radar_visible_point(  # noqa: C901 - one visibility construction, case by case
     params: RadarParams, ego: Pose, target: Pose, field: IntersectionParams
 ) -> Vec2 | None:
     """Nearest point of the target outline the radar can see (global frame), or None.
@@ -310,7 +310,6 @@ def radar_detect(
 # Wheel speeds, ESC reference speed, IMU
 # ============================================================================================
 
-WHEELS = ("FL", "FR", "RL", "RR")  # order of every per-wheel tuple in the plant
 Wheels4 = tuple[float, float, float, float]
 
 
@@ -436,16 +435,6 @@ class GnssMode(StrEnum):
     STANDALONE = "standalone"  # paper's CarMaker error model (five error terms)
 
 
-class GnssFixType(IntEnum):
-    """Mirrors ``VAL_ 1024 FixType`` of ``aeb_hil/dbc/vehicle.dbc``."""
-
-    NO_FIX = 0
-    STANDALONE = 1
-    DGNSS = 2
-    RTK_FLOAT = 3
-    RTK_FIXED = 4
-
-
 @dataclass(frozen=True, slots=True)
 class GaussMarkovTerm:
     """A first-order Gauss-Markov error (per horizontal axis): stationary sigma, correlation
@@ -531,7 +520,7 @@ class GnssFix:
     speed_mps: float
     h_accuracy_m: float
     heading_valid: bool
-    fix_type: GnssFixType
+    fix_type: FixType
 
 
 def gnss_initial_state(params: GnssParams, rng: np.random.Generator) -> GnssState:
@@ -578,7 +567,7 @@ def gnss_step(
             ex *= params.rtk_max_error_m / r
             ey *= params.rtk_max_error_m / r
         new_state = state
-        fix_type = GnssFixType.RTK_FIXED
+        fix_type = FixType.RTK_FIXED
     else:
         errors = []
         ex = params.receiver_noise_m * n[0]
@@ -594,7 +583,7 @@ def gnss_step(
             ex += gx
             ey += gy
         new_state = GnssState(tuple(errors))
-        fix_type = GnssFixType.STANDALONE
+        fix_type = FixType.STANDALONE
     vx = true_velocity_mps[0] + params.velocity_noise_mps * n[2]
     vy = true_velocity_mps[1] + params.velocity_noise_mps * n[3]
     speed = math.hypot(vx, vy)
@@ -845,7 +834,6 @@ __all__ = [
     "FrictionMapParams",
     "GaussMarkovTerm",
     "GnssFix",
-    "GnssFixType",
     "GnssMode",
     "GnssParams",
     "GnssState",

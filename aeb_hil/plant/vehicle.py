@@ -49,6 +49,7 @@ from aeb_hil.plant import brakes as _brakes
 from aeb_hil.plant import tyre as _tyre
 from aeb_hil.plant.brakes import BrakeParams, BrakeState
 from aeb_hil.plant.tyre import TyreParams
+from aeb_hil.units import GRAVITY_MPS2
 
 __all__ = [
     "VehicleInputs",
@@ -104,7 +105,7 @@ class VehicleParams:
     wheel_inertia_front_kgm2: float = 1.2
     wheel_inertia_rear_kgm2: float = 0.9
     max_drive_torque_nm: float = 1500.0
-    gravity_mps2: float = 9.81
+    gravity_mps2: float = GRAVITY_MPS2
     brakes: BrakeParams = field(default_factory=BrakeParams)
     tyre: TyreParams = field(default_factory=TyreParams)
     # Derived constants for the hot path (not part of the constructor).
@@ -247,6 +248,14 @@ def equilibrium_throttle(speed_mps: float, params: VehicleParams) -> float:
     return min(1.0, max(0.0, throttle))
 
 
+def static_wheel_loads_n(params: VehicleParams) -> tuple[float, float, float, float]:
+    """Vertical wheel loads (FL, FR, RL, RR) of the vehicle at rest on level ground."""
+    m, g, length = params.mass_kg, params.gravity_mps2, params.wheelbase_m
+    front = 0.5 * m * g * params.cg_to_rear_axle_m / length
+    rear = 0.5 * m * g * params.cg_to_front_axle_m / length
+    return (front, front, rear, rear)
+
+
 def kinetic_energy_j(state: VehicleState, params: VehicleParams) -> float:
     """Translational plus rotational kinetic energy of the vehicle and its four wheels."""
     w = state.wheel_omega_radps
@@ -303,7 +312,7 @@ def _linearise(
             g_v[i] = 0.0
 
 
-def _solve(
+def _solve(  # noqa: C901 - a 4x4 + 1 closed-form solve with locking: one piece, 1 kHz
     m: float,
     dt_s: float,
     r: float,
@@ -366,23 +375,10 @@ def _solve(
     return dv, d_omega
 
 
-def step(
-    state: VehicleState, inputs: VehicleInputs, params: VehicleParams, dt_s: float
-) -> tuple[VehicleState, VehicleOutputs]:
-    """Advance the vehicle by ``dt_s`` (nominally 1 ms) with linearised backward Euler (eq. V4)."""
+def _wheel_loads(state: VehicleState, params: VehicleParams) -> Quad:
+    """eq. V2: vertical loads with quasi-static load transfer (previous step's acceleration)."""
     m = params.mass_kg
     g = params.gravity_mps2
-    r = params.wheel_radius_m
-    mu = inputs.road_mu
-    v = state.speed_mps
-    omega = state.wheel_omega_radps
-    v_min = params.tyre.v_min_mps
-    a1 = params._tyre_a1
-    c2 = params._tyre_c2
-    a3 = params._tyre_a3
-    a12 = params._tyre_a12
-
-    # eq. V2: vertical loads with quasi-static load transfer (previous step's acceleration).
     length = params.wheelbase_m
     transfer = m * state.accel_mps2 * params.cg_height_m / length
     fz_front = m * g * params.cg_to_rear_axle_m / length - transfer
@@ -391,49 +387,63 @@ def step(
         fz_front = 0.0
     elif fz_front > fz_total:
         fz_front = fz_total
-    fz_axle_wheel = (0.5 * fz_front, 0.5 * (fz_total - fz_front))
+    front, rear = 0.5 * fz_front, 0.5 * (fz_total - fz_front)
+    return (front, front, rear, rear)
 
-    # Slip at the start of the step (for the ABS and the linearisation).
+
+def _slips(v: float, omega: Quad, r: float, v_min: float) -> list[float]:
+    """Longitudinal slips (v - ω r) / max(v, v_min), clipped to [-1, 1]."""
     denom = v if v > v_min else v_min
     inv_denom = 1.0 / denom
     slips = [0.0, 0.0, 0.0, 0.0]
     for i in range(4):
         s = (v - omega[i] * r) * inv_denom
         slips[i] = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
+    return slips
 
-    brake_state, brake_out = _brakes.step(
-        state.brakes,
-        _brakes.BrakeInputs(
-            pedal=inputs.brake_pedal,
-            wheel_slip=(slips[0], slips[1], slips[2], slips[3]),
-            wheel_accel_mps2=state.wheel_accel_mps2,
-            speed_mps=v,
-        ),
-        params.brakes,
-        dt_s,
-    )
-    t_brake = brake_out.brake_torque_nm
-    t_drive_wheel = 0.5 * inputs.throttle * params.max_drive_torque_nm
 
+@dataclass(frozen=True, slots=True)
+class _Step:
+    """Increments of one backward-Euler step and the tyre state at its end."""
+
+    dv: float
+    d_omega: list[float]
+    fx: list[float]
+    slip: list[float]
+
+
+def _integrate(
+    state: VehicleState,
+    params: VehicleParams,
+    mu: float,
+    dt_s: float,
+    slips: list[float],
+    fz_wheel: Quad,
+    t_net: Quad,
+    f_res: float,
+) -> _Step:
+    """Linearised backward Euler with Newton corrections (eq. V4).
+
+    The tangent of the concave μ-slip curve over-estimates the force when the slip moves far
+    within one step (low speed, pressure or torque jumps): re-linearise at the new point until
+    the force matches the curve.
+    """
+    m = params.mass_kg
+    r = params.wheel_radius_m
+    v = state.speed_mps
+    omega = state.wheel_omega_radps
+    v_min = params.tyre.v_min_mps
+    a1 = params._tyre_a1
+    c2 = params._tyre_c2
+    a3 = params._tyre_a3
+    a12 = params._tyre_a12
+    fz_total = m * params.gravity_mps2
     inertia = (
         params.wheel_inertia_front_kgm2,
         params.wheel_inertia_front_kgm2,
         params.wheel_inertia_rear_kgm2,
         params.wheel_inertia_rear_kgm2,
     )
-    fz_wheel = (fz_axle_wheel[0], fz_axle_wheel[0], fz_axle_wheel[1], fz_axle_wheel[1])
-    t_net = (
-        t_drive_wheel - t_brake[0],
-        t_drive_wheel - t_brake[1],
-        -t_brake[2],
-        -t_brake[3],
-    )
-    f_res = (
-        resistance_force_n(v, params)
-        if v > 0.0
-        else params.rolling_resistance_coefficient * (m * g)
-    )
-
     # Tyre forces and their partial derivatives at the start of the step (plant.tyre).
     g_eff = [0.0, 0.0, 0.0, 0.0]
     g_w = [0.0, 0.0, 0.0, 0.0]
@@ -441,9 +451,6 @@ def step(
     _linearise(v, omega, slips, fz_wheel, mu, r, v_min, a1, c2, a3, a12, g_eff, g_w, g_v)
     dv, d_omega = _solve(m, dt_s, r, v, omega, f_res, t_net, inertia, g_eff, g_w, g_v)
 
-    # Newton corrections of the backward-Euler step (eq. V4): the tangent of the concave
-    # μ-slip curve over-estimates the force when the slip moves far within one step (low speed,
-    # pressure or torque jumps); re-linearise at the new point until the force matches the curve.
     fx = [0.0, 0.0, 0.0, 0.0]
     g_true = [0.0, 0.0, 0.0, 0.0]
     slip_new = [0.0, 0.0, 0.0, 0.0]
@@ -486,6 +493,48 @@ def step(
             s = (v_new - (omega[i] + d_omega[i]) * r) / denom_new
             slip_new[i] = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
             fx[i] = g_eff[i] + g_w[i] * d_omega[i] + g_v[i] * dv
+    return _Step(dv, d_omega, fx, slip_new)
+
+
+def step(
+    state: VehicleState, inputs: VehicleInputs, params: VehicleParams, dt_s: float
+) -> tuple[VehicleState, VehicleOutputs]:
+    """Advance the vehicle by ``dt_s`` (nominally 1 ms) with linearised backward Euler (eq. V4)."""
+    m = params.mass_kg
+    g = params.gravity_mps2
+    r = params.wheel_radius_m
+    v = state.speed_mps
+    omega = state.wheel_omega_radps
+    fz_wheel = _wheel_loads(state, params)
+    # Slip at the start of the step (for the ABS and the linearisation).
+    slips = _slips(v, omega, r, params.tyre.v_min_mps)
+
+    brake_state, brake_out = _brakes.step(
+        state.brakes,
+        _brakes.BrakeInputs(
+            pedal=inputs.brake_pedal,
+            wheel_slip=(slips[0], slips[1], slips[2], slips[3]),
+            wheel_accel_mps2=state.wheel_accel_mps2,
+            speed_mps=v,
+        ),
+        params.brakes,
+        dt_s,
+    )
+    t_brake = brake_out.brake_torque_nm
+    t_drive_wheel = 0.5 * inputs.throttle * params.max_drive_torque_nm
+    t_net = (
+        t_drive_wheel - t_brake[0],
+        t_drive_wheel - t_brake[1],
+        -t_brake[2],
+        -t_brake[3],
+    )
+    f_res = (
+        resistance_force_n(v, params)
+        if v > 0.0
+        else params.rolling_resistance_coefficient * (m * g)
+    )
+    inc = _integrate(state, params, inputs.road_mu, dt_s, slips, fz_wheel, t_net, f_res)
+    dv, d_omega, fx, slip_new = inc.dv, inc.d_omega, inc.fx, inc.slip
 
     v_new = v + dv
     if v_new < 0.0:
@@ -505,12 +554,6 @@ def step(
         (omega_new[3] - omega[3]) * r * inv_dt,
     )
     distance = state.distance_m + 0.5 * (v + v_new) * dt_s
-    wheel_speed: Quad = (
-        omega_new[0] * r,
-        omega_new[1] * r,
-        omega_new[2] * r,
-        omega_new[3] * r,
-    )
     new_state = VehicleState(
         distance_m=distance,
         speed_mps=v_new,
@@ -523,7 +566,7 @@ def step(
         speed_mps=v_new,
         distance_m=distance,
         accel_mps2=accel,
-        wheel_speed_mps=wheel_speed,
+        wheel_speed_mps=(omega_new[0] * r, omega_new[1] * r, omega_new[2] * r, omega_new[3] * r),
         slip=(slip_new[0], slip_new[1], slip_new[2], slip_new[3]),
         fx_n=(fx[0], fx[1], fx[2], fx[3]),
         fz_n=fz_wheel,

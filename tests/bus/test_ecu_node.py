@@ -12,7 +12,7 @@ import cantools
 import pytest
 
 from aeb_hil.dbc.codec import VEHICLE_DBC, Codec
-from aeb_hil.ecu_emulator.logic.enums import AebState, FaultFlag
+from aeb_hil.dbc.enums import AebState, FaultFlag
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 EGO_MPS = 40 / 3.6
@@ -74,8 +74,8 @@ def send_inputs(b: Bench, t: float, *, radar: bool = True, speed: bool = True) -
 
 def tick(b: Bench, t: float) -> dict:
     while (msg := b.node_bus.recv(timeout=0)) is not None:
-        b.node.on_frame(msg, t)
-    b.node.tick(t)
+        b.node.receive(msg, round(t * 1e9))
+    b.node.tick(round(t * 1e9))
     return b.tester.expect("AEB_BrakeRequest", None, timeout=2.0, discard_other_messages=False)
 
 
@@ -132,7 +132,7 @@ def test_corrupted_frames_are_counted_and_not_used(bench: Bench) -> None:
     bench.feeder_bus.send(msg)
     sig = tick(bench, 0.01)
     assert bench.node.rejected["bad-crc"] == 1
-    assert bench.node.snapshot(0.01).ego_speed_mps is None
+    assert bench.node.snapshot(10_000_000).ego_speed_mps is None
     assert sig["AebState"] in ("Fault", "Standby")
 
 

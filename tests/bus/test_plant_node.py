@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.plant.node import PlantConfig, PlantNode
+from aeb_hil.plant.config import PlantConfig
+from aeb_hil.plant.node import PlantNode
 
 BRAKE_ON_S = 1.0
 SIM_S = 3.0
@@ -43,9 +44,10 @@ def drive(config: PlantConfig, *, script_ecu: bool = True, stop_commands_at_s: f
         can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as ecu_bus,
     ):
         plant = PlantNode(plant_bus, Codec(), config)
-        plant.start()
+        schedule = plant.schedule
+        plant.publish(plant.k, schedule.frames_due(plant.k))
         while plant.now_s < SIM_S and not plant.finished:
-            if plant.ecu_tick_due and script_ecu and plant.now_s < stop_commands_at_s:
+            if schedule.tick_due(plant.k) and script_ecu and plant.now_s < stop_commands_at_s:
                 on = plant.now_s >= BRAKE_ON_S
                 msg = _brake_frame(ecu_codec, 1.0 if on else 0.0, on, on)
                 msg.timestamp = plant.now_s
@@ -55,7 +57,8 @@ def drive(config: PlantConfig, *, script_ecu: bool = True, stop_commands_at_s: f
                 frame = rx.decode(msg)
                 assert frame is not None, msg
                 frames[frame.name].append(frame)
-            plant.step()
+            plant.advance()
+            plant.publish(plant.k, schedule.frames_due(plant.k))
         return plant, frames, rx
 
 
@@ -68,7 +71,7 @@ def test_every_frame_valid_and_at_its_dbc_rate(braking_run) -> None:
     plant, frames, rx = braking_run
     codec = plant.codec
     assert not rx.rx_rejected, rx.rx_rejected
-    periodic = [name for name, _ in plant.schedule]
+    periodic = [name for name, _ in plant.schedule.frames]
     assert set(periodic) <= set(frames)
     for name in periodic:
         cycle = codec.cycle_time_s(name)

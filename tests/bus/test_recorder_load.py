@@ -28,11 +28,12 @@ from pathlib import Path
 
 import pytest
 
+from aeb_hil.bus.broker import BrokerProcess
+from aeb_hil.bus.config import BusConfig, open_bus
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.hil_runner.scenario import Scenario
 from aeb_hil.hil_runner.trace import TraceRecorder, read_trace, stats_codec, trace_stats
-from aeb_hil.hil_runner.transport import BrokerProcess, BusConfig, open_bus
-from aeb_hil.plant.node import PlantConfig
+from aeb_hil.plant.config import PlantConfig
 
 REPO = Path(__file__).resolve().parents[2]
 LOADGEN = REPO / "benchmarks" / "loadgen.py"

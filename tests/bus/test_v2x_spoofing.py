@@ -11,8 +11,8 @@ import can
 import pytest
 
 from aeb_hil.dbc.codec import Codec
+from aeb_hil.dbc.enums import AebState
 from aeb_hil.dbc.secoc import AuthTarget, SecOcSender
-from aeb_hil.ecu_emulator.logic.enums import AebState
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 KEY = bytes.fromhex("00112233445566778899aabbccddeeff")
@@ -119,8 +119,8 @@ def drive(buses, attack: str) -> tuple[EcuNode, int, int]:
         for msg in frames:
             feed_bus.send(msg)
         while (msg := node_bus.recv(timeout=0)) is not None:
-            node.on_frame(msg, t)
-        node.tick(t)
+            node.receive(msg, round(t * 1e9))
+        node.tick(round(t * 1e9))
         assert node.outputs is not None
         braking += node.outputs.state in (AebState.BRAKING, AebState.HOLD)
     return node, braking, sent_auth
@@ -166,7 +166,7 @@ def test_replayed_v2v_is_rejected(buses) -> None:
         for msg in frames:
             feed_bus.send(msg)
         while (msg := node_bus.recv(timeout=0)) is not None:
-            node.on_frame(msg, t)
+            node.receive(msg, round(t * 1e9))
     assert node.codec.rx_rejected["repeated"] == 0  # the replays passed E2E ...
     assert node.secoc.accepted == 16  # ... the genuine messages were accepted ...
     assert node.secoc.rejected == {"replayed": 32}  # ... and every replay was rejected

@@ -65,7 +65,7 @@ def test_a_killed_process_ends_the_run_within_a_second(node: str) -> None:
 
 
 def test_kill_needs_separate_processes() -> None:
-    from aeb_hil.hil_runner.errors import HilError
+    from aeb_hil.bus.errors import HilError
     from aeb_hil.hil_runner.sim import run
 
     with pytest.raises(HilError, match="--kill needs"):

@@ -46,7 +46,7 @@ def test_ray_without_ray_installed_is_a_clear_error() -> None:
     try:
         import ray  # noqa: F401
     except ImportError:
-        from aeb_hil.hil_runner.errors import HilError
+        from aeb_hil.bus.errors import HilError
 
         with pytest.raises(HilError, match="pip install ray"):
             sweep(_scenarios()[:1], executor="ray")

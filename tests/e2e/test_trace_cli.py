@@ -14,10 +14,11 @@ from pathlib import Path
 import can
 import pytest
 
+from aeb_hil.bus.broker import BrokerProcess, ensure_broker
+from aeb_hil.bus.config import open_bus
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.hil_runner.cli import main
 from aeb_hil.hil_runner.trace import TraceRecorder, read_trace
-from aeb_hil.hil_runner.transport import BrokerProcess, ensure_broker, open_bus
 
 REPO = Path(__file__).resolve().parents[2]
 SAMPLE = REPO / "tests" / "fixtures" / "sample.log"

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import pytest
 
+from aeb_hil.bus.broker import BrokerProcess, ensure_broker, session_env
+from aeb_hil.bus.config import broker_answers
 from aeb_hil.hil_runner.cli import main
-from aeb_hil.hil_runner.transport import BrokerProcess, broker_answers, ensure_broker, session_env
 
 FRAMES = 1000
 REPO = Path(__file__).resolve().parents[2]
@@ -32,7 +33,7 @@ PEER = textwrap.dedent(
     import json, queue, sys, time
     import can
     from aeb_hil.dbc.codec import Codec
-    from aeb_hil.hil_runner.transport import bus_config_from_args, open_bus
+    from aeb_hil.bus.config import bus_config_from_args, open_bus
 
     own, other, frames = sys.argv[1], sys.argv[2], int(sys.argv[3])
     DATA, END, FIN = 0, 1, 2  # RunId of data frames, end of data, finish

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import pytest
 
-from aeb_hil.hil_runner import vm
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil import vm
+from aeb_hil.bus.errors import HilError
 
 REPO = Path(__file__).resolve().parents[2]
 HIL = [sys.executable, "-m", "aeb_hil.hil_runner.cli"]

@@ -7,6 +7,7 @@ import math
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from aeb_hil.dbc.enums import ActiveSystem, AebState, FaultFlag, RadarSensor
 from aeb_hil.ecu_emulator.logic.activation import ActivationParams
 from aeb_hil.ecu_emulator.logic.ecu import (
     EcuInputs,
@@ -17,7 +18,6 @@ from aeb_hil.ecu_emulator.logic.ecu import (
     initial_state,
     step,
 )
-from aeb_hil.ecu_emulator.logic.enums import ActiveSystem, AebState, FaultFlag, RadarSensor
 from aeb_hil.ecu_emulator.logic.ttc import (
     Track,
     TtcParams,

@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aeb_hil.ecu_emulator.logic.enums import RadarSensor
+from aeb_hil.dbc.enums import RadarSensor
 from aeb_hil.plant.geometry import (
     Pose,
     Vec2,

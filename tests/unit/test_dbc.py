@@ -10,7 +10,7 @@ import canmatrix.formats
 import cantools
 import pytest
 
-from aeb_hil.dbc import generate
+from aeb_hil.dbc import enums, generate
 from aeb_hil.dbc.codec import (
     DEFAULT_DBCS,
     HIL_DBC,
@@ -22,7 +22,6 @@ from aeb_hil.dbc.codec import (
     crc8_sae_j1850,
     load_database,
 )
-from aeb_hil.ecu_emulator.logic import enums
 
 
 @pytest.fixture

@@ -7,6 +7,14 @@ from dataclasses import replace
 
 import pytest
 
+from aeb_hil.dbc.enums import (
+    ActiveSystem,
+    AebStage,
+    AebState,
+    AebTrigger,
+    FaultFlag,
+    RadarSensor,
+)
 from aeb_hil.ecu_emulator.logic.ecu import (
     EcuInputs,
     EcuOutputs,
@@ -16,14 +24,6 @@ from aeb_hil.ecu_emulator.logic.ecu import (
     RemoteVehicle,
     initial_state,
     step,
-)
-from aeb_hil.ecu_emulator.logic.enums import (
-    ActiveSystem,
-    AebStage,
-    AebState,
-    AebTrigger,
-    FaultFlag,
-    RadarSensor,
 )
 from aeb_hil.ecu_emulator.logic.merge import FunctionRequest, merge_requests
 from aeb_hil.ecu_emulator.logic.type_a import braking_distance_m

@@ -779,9 +779,9 @@ def _emulator_brake_requests(frames: list[Frame]) -> list[Mapping[str, Any]]:
     i, tick_us = 0, frames[0][0]
     while tick_us <= frames[-1][0]:
         while i < len(frames) and frames[i][0] <= tick_us:  # frames at or before the tick
-            node.on_frame(frames[i][1], frames[i][0] / 1e6)
+            node.receive(frames[i][1], frames[i][0] * 1000)
             i += 1
-        for msg in node.tick(tick_us / 1e6):
+        for msg in node.tick(tick_us * 1000):
             frame = rx.decode(msg)
             if frame is not None and frame.name == "AEB_BrakeRequest":
                 out.append(frame.signals)

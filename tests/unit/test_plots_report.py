@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.plots import (
     AVOIDED,
     COLLISION,
@@ -400,10 +400,6 @@ def test_no_input_files():
 
 # ------------------------------------------------------------------------------------------- CLI
 def test_cli_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
-    pytest.importorskip(
-        "aeb_hil.hil_runner.transport",
-        reason="aeb_hil.hil_runner.commands.register needs hil_runner.transport, not written yet",
-    )
     from aeb_hil.hil_runner.cli import main
 
     run_path = write_json(tmp_path / "run.json", synthetic_run())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from aeb_hil.ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from aeb_hil.dbc.enums import AebStage, AebState, AebTrigger
 from aeb_hil.ecu_emulator.logic.radar_aeb import (
     RadarAebParams,
     StagedInputs,

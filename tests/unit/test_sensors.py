@@ -9,14 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from aeb_hil.ecu_emulator.logic.enums import RadarSensor, TyreStatus
+from aeb_hil.dbc.enums import FixType, RadarSensor, TyreStatus
 from aeb_hil.plant.geometry import Pose, global_to_ego
 from aeb_hil.plant.sensors import (
     DEFAULT_RADARS,
     PAPER_GNSS_TERMS,
     CyberTyreParams,
     FrictionMapParams,
-    GnssFixType,
     GnssMode,
     GnssParams,
     GnssState,
@@ -424,7 +423,7 @@ def test_gnss_rtk_errors_below_half_metre_and_fix_fields() -> None:
         speeds.append(fix.speed_mps)
     assert worst < 0.5
     assert worst > 0.2  # the error model is not trivially zero
-    assert fix.fix_type is GnssFixType.RTK_FIXED
+    assert fix.fix_type is FixType.RTK_FIXED
     assert fix.heading_valid
     assert fix.time_s == pytest.approx(1999.9)
     assert np.mean(speeds) == pytest.approx(12.0, abs=0.005)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aeb_hil.ecu_emulator.logic.enums import RadarSensor
+from aeb_hil.dbc.enums import RadarSensor
 from aeb_hil.ecu_emulator.logic.tracking import (
     Observation,
     TrackerParams,

@@ -12,19 +12,18 @@ import can
 import can.util
 import pytest
 
-from aeb_hil.hil_runner import transport
-from aeb_hil.hil_runner.cli import main
-from aeb_hil.hil_runner.errors import HilError
-from aeb_hil.hil_runner.transport import (
+from aeb_hil.bus import broker as transport
+from aeb_hil.bus import config as bus_config
+from aeb_hil.bus.broker import default_bus_session, ensure_broker, live_brokers
+from aeb_hil.bus.config import (
     BusConfig,
     add_bus_arguments,
     broker_answers,
     bus_config_from_args,
-    default_bus_session,
-    ensure_broker,
-    live_brokers,
     open_bus,
 )
+from aeb_hil.bus.errors import HilError
+from aeb_hil.hil_runner.cli import main
 
 
 @pytest.fixture(autouse=True)
@@ -36,7 +35,7 @@ def clean_can_config(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterato
     monkeypatch.setattr(can, "rc", {})
     sys_net = tmp_path / "sys-class-net"
     sys_net.mkdir()
-    monkeypatch.setattr(transport, "SYS_CLASS_NET", sys_net)
+    monkeypatch.setattr(bus_config, "SYS_CLASS_NET", sys_net)
     yield sys_net
 
 
@@ -168,8 +167,8 @@ def test_cli_reports_a_bus_that_cannot_be_opened(capsys: pytest.CaptureFixture[s
 # --- the broker inside (in-process): vcan semantics ----------------------------------------------
 def test_hub_bus_fans_out_to_all_others_in_one_order_and_never_echoes() -> None:
     channel = f"hub-{uuid.uuid4().hex}"
-    a, b, c = (transport._HubBus(channel) for _ in range(3))
-    own = transport._HubBus(channel, receive_own_messages=True)
+    a, b, c = (transport.HubBus(channel) for _ in range(3))
+    own = transport.HubBus(channel, receive_own_messages=True)
     try:
         for i in range(5):
             (a if i % 2 else b).send(can.Message(arbitration_id=i, is_extended_id=False))

@@ -7,7 +7,7 @@ from itertools import pairwise
 
 import pytest
 
-from aeb_hil.ecu_emulator.logic.enums import AebTrigger
+from aeb_hil.dbc.enums import AebTrigger
 from aeb_hil.ecu_emulator.logic.radar_aeb import RadarAebParams
 from aeb_hil.ecu_emulator.logic.type_a import (
     TypeAParams,

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from aeb_hil.ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from aeb_hil.dbc.enums import AebStage, AebState, AebTrigger
 from aeb_hil.ecu_emulator.logic.type_b import (
     TypeBConflict,
     TypeBInputs,

@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from aeb_hil.hil_runner.transport import vcan_available
+from aeb_hil.bus.config import vcan_available
 
 
 @pytest.fixture(autouse=True)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-KMH_TO_MPS = 1.0 / 3.6
+from aeb_hil.units import MPS_PER_KPH as KMH_TO_MPS
 
 #: Paper value of the lateral target speed threshold, read literally as 2 m/s.
 VY_MIN_PAPER_MPS = 2.0

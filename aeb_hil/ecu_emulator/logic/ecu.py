@@ -40,9 +40,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from aeb_hil.ecu_emulator.logic.activation import ActivationParams, activation_criteria_met
-from aeb_hil.ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
-from aeb_hil.ecu_emulator.logic.enums import (
+from aeb_hil.dbc.enums import (
     ActiveSystem,
     AebStage,
     AebState,
@@ -50,6 +48,8 @@ from aeb_hil.ecu_emulator.logic.enums import (
     FaultFlag,
     RadarSensor,
 )
+from aeb_hil.ecu_emulator.logic.activation import ActivationParams, activation_criteria_met
+from aeb_hil.ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
 from aeb_hil.ecu_emulator.logic.merge import FunctionRequest, merge_requests
 from aeb_hil.ecu_emulator.logic.radar_aeb import (
     RadarAebParams,
@@ -257,17 +257,20 @@ def _valid_mu(value: float | None) -> float | None:
     return v if v is not None and v > 0.0 else None
 
 
-def step(
-    state: EcuState, inputs: EcuInputs, params: EcuParams, dt_s: float
-) -> tuple[EcuState, EcuOutputs]:
-    """One ECU cycle (see module docstring)."""
-    system = params.system
-    flags = int(inputs.fault_flags)
-    if system == ActiveSystem.NONE:
-        return state, _off_outputs(flags)
-    connected = system in (ActiveSystem.TYPE_A, ActiveSystem.TYPE_B)
+@dataclass(frozen=True, slots=True)
+class _Availability:
+    """Which inputs a function may use this cycle, and the fault flags they leave."""
 
-    # --- input validity -------------------------------------------------------------------
+    flags: int
+    ego_speed_mps: float
+    measured_decel_mps2: float | None
+    radar_ok: bool
+    gnss: EgoGnss | None
+    connected_ok: bool
+
+
+def _availability(inputs: EcuInputs, params: EcuParams, connected: bool) -> _Availability:
+    flags = int(inputs.fault_flags)
     speed = _finite(inputs.ego_speed_mps)
     speed_ok = speed is not None and not flags & FaultFlag.SPEED
     if speed is None:
@@ -292,11 +295,120 @@ def step(
         flags |= FaultFlag.GNSS
     gnss_ok = gnss_valid and not flags & FaultFlag.GNSS
     connected_ok = connected and speed_ok and gnss_ok and not flags & FaultFlag.V2X
+    return _Availability(flags, ego_speed, measured_decel, radar_ok, gnss, connected_ok)
+
+
+@dataclass(frozen=True, slots=True)
+class _Connected:
+    """One cycle of the connected function (Type A or Type B)."""
+
+    type_a: StagedState
+    type_b: TypeBState
+    request: FunctionRequest
+    out: StagedOutputs | TypeBOutputs
+    v2x_ttc_s: float | None
+    braking_distance_m: float | None
+    stop_distance_m: float | None
+    mu_used: float
+
+
+def _connected(
+    state: EcuState, inputs: EcuInputs, params: EcuParams, av: _Availability, dt_s: float
+) -> _Connected:
+    ego_speed = av.ego_speed_mps
+    conflicts: list[tuple[RemoteVehicle, TtcResult]] = []
+    ego_front = Track(0.0, 0.0, 0.0, 0.0)
+    heading = 0.0
+    v2x_ttc_s: float | None = None
+    gnss = av.gnss
+    if av.connected_ok and gnss is not None:
+        heading = gnss.heading_rad
+        ego_front = ego_front_track(
+            gnss.x_m, gnss.y_m, ego_speed, heading, params.ego_length_m, gnss.age_s
+        )
+        conflicts = v2x_conflicts(ego_front, ego_speed, heading, inputs.remote_vehicles, params)
+        v2x_ttc_s = _min_opt([res.ttc_s for _, res in conflicts])
+    if params.system == ActiveSystem.TYPE_A:
+        mu_map = _valid_mu(inputs.friction_map_mu)
+        a_inputs, bd = type_a_inputs(
+            av.connected_ok,
+            ego_speed,
+            v2x_ttc_s,
+            [res.ego_distance_m for _, res in conflicts],
+            mu_map,
+            params.radar,
+            params.type_a,
+        )
+        type_a_state, a_out = step_staged(state.type_a, a_inputs, params.radar, dt_s)
+        return _Connected(
+            type_a_state,
+            state.type_b,
+            FunctionRequest(
+                ActiveSystem.TYPE_A, a_out.decel_request_mps2, a_out.stage, a_out.trigger
+            ),
+            a_out,
+            v2x_ttc_s,
+            bd,
+            None,
+            mu_map if mu_map is not None else params.type_a.mu_default,
+        )
+    estimate = None if av.flags & FaultFlag.TYRE else _valid_mu(inputs.friction_estimate_mu)
+    mu_in = estimate if estimate is not None else _valid_mu(inputs.friction_map_mu)
+    b_inputs = TypeBInputs(
+        available=av.connected_ok,
+        ego_speed_mps=ego_speed,
+        ego_front_x_m=ego_front.x_m,
+        ego_front_y_m=ego_front.y_m,
+        ego_heading_rad=heading,
+        ego_decel_mps2=av.measured_decel_mps2,
+        mu=mu_in,
+        conflicts=tuple(
+            TypeBConflict(
+                rv.vehicle_id, res.crossing_x_m, res.crossing_y_m, res.ego_distance_m, res.ttc_s
+            )
+            for rv, res in conflicts
+        ),
+    )
+    type_b_state, b_out = step_type_b(state.type_b, b_inputs, params.type_b, dt_s)
+    return _Connected(
+        state.type_a,
+        type_b_state,
+        FunctionRequest(ActiveSystem.TYPE_B, b_out.decel_request_mps2, b_out.stage, b_out.trigger),
+        b_out,
+        v2x_ttc_s,
+        None,
+        b_out.distance_m,
+        mu_in if mu_in is not None else params.type_b.mu_default,
+    )
+
+
+def _overall_state(modes: list[AebState], decel_mps2: float, warning: bool) -> AebState:
+    if all(m == AebState.FAULT for m in modes):
+        return AebState.FAULT
+    if decel_mps2 > 0.0:
+        return AebState.BRAKING
+    if AebState.HOLD in modes:
+        return AebState.HOLD
+    if AebState.WARNING in modes or warning:
+        return AebState.WARNING
+    return AebState.STANDBY
+
+
+def step(
+    state: EcuState, inputs: EcuInputs, params: EcuParams, dt_s: float
+) -> tuple[EcuState, EcuOutputs]:
+    """One ECU cycle (see module docstring)."""
+    system = params.system
+    if system == ActiveSystem.NONE:
+        return state, _off_outputs(int(inputs.fault_flags))
+    connected = system in (ActiveSystem.TYPE_A, ActiveSystem.TYPE_B)
+    av = _availability(inputs, params, connected)
+    ego_speed = av.ego_speed_mps
 
     # --- commercial radar logic -----------------------------------------------------------
-    radar_ttc_s = radar_min_ttc(inputs.radar_objects, ego_speed, params) if radar_ok else None
+    radar_ttc_s = radar_min_ttc(inputs.radar_objects, ego_speed, params) if av.radar_ok else None
     radar_state, radar_out = step_radar_aeb(
-        state.radar, radar_ok, ego_speed, radar_ttc_s, params.radar, dt_s
+        state.radar, av.radar_ok, ego_speed, radar_ttc_s, params.radar, dt_s
     )
     requests = [
         FunctionRequest(
@@ -310,110 +422,42 @@ def step(
     hold_system = ActiveSystem.RADAR if radar_out.mode == AebState.HOLD else ActiveSystem.NONE
 
     # --- connected logic ------------------------------------------------------------------
-    type_a_state, type_b_state = state.type_a, state.type_b
-    v2x_ttc_s: float | None = None
-    bd: float | None = None
-    stop_d: float | None = None
-    mu_used: float | None = None
-    conn_out: StagedOutputs | TypeBOutputs | None = None
-    if connected:
-        conflicts: list[tuple[RemoteVehicle, TtcResult]] = []
-        ego_front = Track(0.0, 0.0, 0.0, 0.0)
-        heading = 0.0
-        if connected_ok and gnss is not None:
-            heading = gnss.heading_rad
-            ego_front = ego_front_track(
-                gnss.x_m, gnss.y_m, ego_speed, heading, params.ego_length_m, gnss.age_s
-            )
-            conflicts = v2x_conflicts(ego_front, ego_speed, heading, inputs.remote_vehicles, params)
-            v2x_ttc_s = _min_opt([res.ttc_s for _, res in conflicts])
-        if system == ActiveSystem.TYPE_A:
-            mu_used = _valid_mu(inputs.friction_map_mu)
-            a_inputs, bd = type_a_inputs(
-                connected_ok,
-                ego_speed,
-                v2x_ttc_s,
-                [res.ego_distance_m for _, res in conflicts],
-                mu_used,
-                params.radar,
-                params.type_a,
-            )
-            if mu_used is None:
-                mu_used = params.type_a.mu_default
-            type_a_state, a_out = step_staged(state.type_a, a_inputs, params.radar, dt_s)
-            conn_out = a_out
-            requests.append(
-                FunctionRequest(
-                    ActiveSystem.TYPE_A, a_out.decel_request_mps2, a_out.stage, a_out.trigger
-                )
-            )
-        else:
-            estimate = None if flags & FaultFlag.TYRE else _valid_mu(inputs.friction_estimate_mu)
-            mu_in = estimate if estimate is not None else _valid_mu(inputs.friction_map_mu)
-            mu_used = mu_in if mu_in is not None else params.type_b.mu_default
-            b_inputs = TypeBInputs(
-                available=connected_ok,
-                ego_speed_mps=ego_speed,
-                ego_front_x_m=ego_front.x_m,
-                ego_front_y_m=ego_front.y_m,
-                ego_heading_rad=heading,
-                ego_decel_mps2=measured_decel,
-                mu=mu_in,
-                conflicts=tuple(
-                    TypeBConflict(
-                        rv.vehicle_id,
-                        res.crossing_x_m,
-                        res.crossing_y_m,
-                        res.ego_distance_m,
-                        res.ttc_s,
-                    )
-                    for rv, res in conflicts
-                ),
-            )
-            type_b_state, b_out = step_type_b(state.type_b, b_inputs, params.type_b, dt_s)
-            conn_out = b_out
-            stop_d = b_out.distance_m
-            requests.append(
-                FunctionRequest(
-                    ActiveSystem.TYPE_B, b_out.decel_request_mps2, b_out.stage, b_out.trigger
-                )
-            )
-        modes.append(conn_out.mode)
-        warning = warning or conn_out.warning
-        throttle_cut = throttle_cut or conn_out.throttle_cut
-        if conn_out.mode == AebState.HOLD and hold_system == ActiveSystem.NONE:
-            hold_trigger = conn_out.trigger
+    conn = _connected(state, inputs, params, av, dt_s) if connected else None
+    if conn is not None:
+        requests.append(conn.request)
+        modes.append(conn.out.mode)
+        warning = warning or conn.out.warning
+        throttle_cut = throttle_cut or conn.out.throttle_cut
+        if conn.out.mode == AebState.HOLD and hold_system == ActiveSystem.NONE:
+            hold_trigger = conn.out.trigger
             hold_system = system
 
     # --- merge, overall state -------------------------------------------------------------
     merged = merge_requests(*requests)
     decel = min(max(merged.decel_request_mps2, 0.0), DECEL_REQUEST_MAX_MPS2)
-    if all(m == AebState.FAULT for m in modes):
-        overall = AebState.FAULT
-    elif decel > 0.0:
-        overall = AebState.BRAKING
-    elif AebState.HOLD in modes:
-        overall = AebState.HOLD
-    elif AebState.WARNING in modes or warning:
-        overall = AebState.WARNING
-    else:
-        overall = AebState.STANDBY
+    overall = _overall_state(modes, decel, warning)
 
     # --- acceleration controller ----------------------------------------------------------
     controller = PiState()
     pedal = 0.0
     stage, active, trigger = AebStage.NONE, ActiveSystem.NONE, AebTrigger.NONE
     if overall == AebState.BRAKING:
-        controller, pedal = pi_step(state.controller, decel, measured_decel, params.controller)
+        controller, pedal = pi_step(
+            state.controller, decel, av.measured_decel_mps2, params.controller
+        )
         stage, active, trigger = merged.stage, merged.active_system, merged.trigger
     elif overall == AebState.HOLD:
         pedal = params.radar.hold_pedal_cmd
         active, trigger = hold_system, hold_trigger
     pedal = min(max(pedal, PEDAL_MIN), PEDAL_MAX) if math.isfinite(pedal) else PEDAL_MIN
 
+    v2x_ttc_s = conn.v2x_ttc_s if conn is not None else None
     ttcs = [t for t in (radar_ttc_s, v2x_ttc_s) if t is not None]
     new_state = EcuState(
-        radar=radar_state, type_a=type_a_state, type_b=type_b_state, controller=controller
+        radar=radar_state,
+        type_a=conn.type_a if conn is not None else state.type_a,
+        type_b=conn.type_b if conn is not None else state.type_b,
+        controller=controller,
     )
     outputs = EcuOutputs(
         decel_request_mps2=decel,
@@ -425,11 +469,11 @@ def step(
         warning=warning and overall != AebState.FAULT,
         throttle_cut=throttle_cut,
         ttc_s=_min_opt(ttcs),
-        fault_flags=flags,
+        fault_flags=av.flags,
         radar_ttc_s=radar_ttc_s,
         v2x_ttc_s=v2x_ttc_s,
-        braking_distance_m=bd,
-        stop_distance_m=stop_d,
-        mu_used=mu_used,
+        braking_distance_m=conn.braking_distance_m if conn is not None else None,
+        stop_distance_m=conn.stop_distance_m if conn is not None else None,
+        mu_used=conn.mu_used if conn is not None else None,
     )
     return new_state, outputs

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from aeb_hil.ecu_emulator.logic.enums import ActiveSystem, AebStage, AebTrigger
+from aeb_hil.dbc.enums import ActiveSystem, AebStage, AebTrigger
 
 
 @dataclass(frozen=True, slots=True)

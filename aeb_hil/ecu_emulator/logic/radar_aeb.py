@@ -39,9 +39,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from aeb_hil.ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from aeb_hil.dbc.enums import AebStage, AebState, AebTrigger
+from aeb_hil.units import MPS_PER_KPH as KMH_TO_MPS
 
-KMH_TO_MPS = 1.0 / 3.6
 #: Float tolerance on stage timers (accumulated dt), so 30 x 10 ms counts as 300 ms.
 _TIME_EPS_S = 1e-9
 

@@ -23,7 +23,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from aeb_hil.ecu_emulator.logic.enums import RadarSensor
+from aeb_hil.dbc.enums import RadarSensor
 
 
 @dataclass(frozen=True, slots=True)

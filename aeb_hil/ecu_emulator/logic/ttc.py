@@ -28,7 +28,7 @@ from bisect import bisect_right
 from dataclasses import dataclass
 from itertools import pairwise
 
-KMH_TO_MPS = 1.0 / 3.6
+from aeb_hil.units import MPS_PER_KPH as KMH_TO_MPS
 
 
 @dataclass(frozen=True, slots=True)

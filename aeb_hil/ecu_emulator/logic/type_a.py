@@ -40,18 +40,14 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from aeb_hil.ecu_emulator.logic.enums import AebTrigger
+from aeb_hil.dbc.enums import AebTrigger
 from aeb_hil.ecu_emulator.logic.radar_aeb import (
     RadarAebParams,
     StagedInputs,
-    StagedOutputs,
-    StagedState,
     radar_trigger,
     staged_level,
-    step_staged,
 )
-
-GRAVITY_MPS2 = 9.81
+from aeb_hil.units import GRAVITY_MPS2
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,21 +183,3 @@ def type_a_inputs(
         ):
             trigger = AebTrigger.BRAKING_DISTANCE
     return StagedInputs(available, ego_speed_mps, trigger, warn), bd
-
-
-def step_type_a(
-    state: StagedState,
-    available: bool,
-    ego_speed_mps: float,
-    v2x_ttc_s: float | None,
-    conflict_distances_m: Iterable[float],
-    mu_map: float | None,
-    radar: RadarAebParams,
-    params: TypeAParams,
-    dt_s: float,
-) -> tuple[StagedState, StagedOutputs]:
-    """One cycle of the Type A connected function (staged braking, same machine as radar)."""
-    inputs, _ = type_a_inputs(
-        available, ego_speed_mps, v2x_ttc_s, conflict_distances_m, mu_map, radar, params
-    )
-    return step_staged(state, inputs, radar, dt_s)

@@ -72,9 +72,9 @@ from dataclasses import dataclass, replace
 
 from scipy.optimize import brentq
 
-from aeb_hil.ecu_emulator.logic.enums import AebStage, AebState, AebTrigger
+from aeb_hil.dbc.enums import AebStage, AebState, AebTrigger
+from aeb_hil.units import GRAVITY_MPS2
 
-GRAVITY_MPS2 = 9.81
 _TIME_EPS_S = 1e-9
 _MAX_EXP_ARG = 50.0
 
@@ -393,57 +393,65 @@ def step_type_b(
     )
     if not inputs.available or not finite:
         return TypeBState(), _idle(AebState.FAULT)
-    speed = inputs.ego_speed_mps
     mu = _mu(inputs.mu, params)
-
     if state.mode == AebState.HOLD:
         elapsed = state.hold_elapsed_s + dt_s
         if elapsed + _TIME_EPS_S >= params.hold_time_s:
             return TypeBState(), _idle(AebState.STANDBY)
-        new = replace(state, hold_elapsed_s=elapsed)
-        return new, _hold_outputs()
-
+        return replace(state, hold_elapsed_s=elapsed), _hold_outputs()
     if state.mode == AebState.BRAKING:
-        if speed < params.standstill_speed_mps:
-            new = replace(state, mode=AebState.HOLD, last_request_mps2=0.0, hold_elapsed_s=0.0)
-            return new, _hold_outputs()
-        sx, sy = state.stop_x_m, state.stop_y_m
-        for c in inputs.conflicts:
-            if c.vehicle_id == state.vehicle_id:
-                sx, sy = c.crossing_x_m, c.crossing_y_m
-        fx, fy = inputs.ego_front_x_m, inputs.ego_front_y_m
-        same_fix = fx == state.fix_x_m and fy == state.fix_y_m
-        since_fix = state.since_fix_m + speed * dt_s if same_fix else 0.0
-        along = latched_point_distance_m(sx, sy, fx, fy, inputs.ego_heading_rad) - since_fix
-        d = along - params.stop_margin_m
-        measured = inputs.ego_decel_mps2
-        acting = measured if measured is not None and math.isfinite(measured) else None
-        request, profile = braking_request_mps2(
-            speed, d, state.last_request_mps2, mu, dt_s, params, acting
-        )
-        escalation_s = state.escalation_s + dt_s if request >= params.decel_ceiling_mps2 else 0.0
-        max_braking = state.max_braking or (
-            escalation_s + _TIME_EPS_S >= params.escalation_debounce_s
-        )
-        if max_braking:
-            request = params.decel_ceiling_mps2
-        elif escalation_s > 0.0:  # not confirmed yet: hold the current level
-            request = state.last_request_mps2
-        new = replace(
-            state,
-            max_braking=max_braking,
-            escalation_s=escalation_s,
-            fix_x_m=fx,
-            fix_y_m=fy,
-            since_fix_m=since_fix,
-            last_request_mps2=request,
-            stop_x_m=sx,
-            stop_y_m=sy,
-            brake_time_s=state.brake_time_s + dt_s,
-        )
-        return new, _braking_outputs(request, d, profile)
+        return _braking_step(state, inputs, params, mu, dt_s)
+    return _standby_step(inputs, params, mu, dt_s)
 
-    # STANDBY / WARNING: evaluate the trigger for every conflict, nearest triggering one wins.
+
+def _braking_step(
+    state: TypeBState, inputs: TypeBInputs, params: TypeBParams, mu: float, dt_s: float
+) -> tuple[TypeBState, TypeBOutputs]:
+    """BRAKING: follow the profile to the latched stop point, or hold at standstill."""
+    speed = inputs.ego_speed_mps
+    if speed < params.standstill_speed_mps:
+        new = replace(state, mode=AebState.HOLD, last_request_mps2=0.0, hold_elapsed_s=0.0)
+        return new, _hold_outputs()
+    sx, sy = state.stop_x_m, state.stop_y_m
+    for c in inputs.conflicts:
+        if c.vehicle_id == state.vehicle_id:
+            sx, sy = c.crossing_x_m, c.crossing_y_m
+    fx, fy = inputs.ego_front_x_m, inputs.ego_front_y_m
+    same_fix = fx == state.fix_x_m and fy == state.fix_y_m
+    since_fix = state.since_fix_m + speed * dt_s if same_fix else 0.0
+    along = latched_point_distance_m(sx, sy, fx, fy, inputs.ego_heading_rad) - since_fix
+    d = along - params.stop_margin_m
+    measured = inputs.ego_decel_mps2
+    acting = measured if measured is not None and math.isfinite(measured) else None
+    request, profile = braking_request_mps2(
+        speed, d, state.last_request_mps2, mu, dt_s, params, acting
+    )
+    escalation_s = state.escalation_s + dt_s if request >= params.decel_ceiling_mps2 else 0.0
+    max_braking = state.max_braking or (escalation_s + _TIME_EPS_S >= params.escalation_debounce_s)
+    if max_braking:
+        request = params.decel_ceiling_mps2
+    elif escalation_s > 0.0:  # not confirmed yet: hold the current level
+        request = state.last_request_mps2
+    new = replace(
+        state,
+        max_braking=max_braking,
+        escalation_s=escalation_s,
+        fix_x_m=fx,
+        fix_y_m=fy,
+        since_fix_m=since_fix,
+        last_request_mps2=request,
+        stop_x_m=sx,
+        stop_y_m=sy,
+        brake_time_s=state.brake_time_s + dt_s,
+    )
+    return new, _braking_outputs(request, d, profile)
+
+
+def _standby_step(
+    inputs: TypeBInputs, params: TypeBParams, mu: float, dt_s: float
+) -> tuple[TypeBState, TypeBOutputs]:
+    """STANDBY / WARNING: evaluate the trigger for every conflict, nearest triggering one wins."""
+    speed = inputs.ego_speed_mps
     measured = inputs.ego_decel_mps2
     a_current = measured if measured is not None and math.isfinite(measured) else 0.0
     b = max(params.k_min * mu * params.gravity_mps2, a_current)  # eq. 6.8

@@ -1,17 +1,14 @@
-"""Which bus the tools open, and the default multi-process bus of a machine without SocketCAN.
+"""The default multi-process bus of a machine without SocketCAN: a loopback broker.
 
-Every process opens its bus with python-can's own arguments (``-i/--interface``, ``-c/--channel``,
-``-b/--bitrate``, ``--bus-kwargs``...) or, when none is given, python-can's environment variables
-(``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``, ``CAN_CONFIG``) and config file
-(``~/.canrc``...). With no interface anywhere the tools pick ``socketcan``/``vcan0`` when that
-interface exists, else the default transport below.
+Which bus a tool opens is decided in :mod:`aeb_hil.bus.config`; with no bus chosen anywhere and
+no vcan0, it is the one below.
 
 Default transport: python-can-remote (``interface="remote"``, ``channel="ws://127.0.0.1:PORT/"``).
 The clients are the stock ``can_remote`` clients, so python-can's own tools work on the bench bus
 too (``python -m can.logger -i remote -c ws://127.0.0.1:54701/``). The broker is can_remote's
-``RemoteServer`` run by this module (``python -m aeb_hil.hil_runner.transport --port N``),
+``RemoteServer`` run by this module (``python -m aeb_hil.bus.broker --port N``),
 always bound to 127.0.0.1, with one change: inside the broker each client is a
-:class:`_HubBus`, a ``virtual`` bus whose fan-out holds the channel lock. Read from can_remote
+:class:`HubBus`, a ``virtual`` bus whose fan-out holds the channel lock. Read from can_remote
 0.3.0 and python-can 4.6 and checked by tests/e2e/test_transport_processes.py and
 benchmarks/transport.py:
 
@@ -24,7 +21,7 @@ benchmarks/transport.py:
   frames); a sender's frames arrive in its send order. The stock virtual bus iterates the list of
   receivers without a lock, so a client leaving during another client's fan-out can make the
   iteration skip a receiver (a lost frame) and two senders' frames can interleave differently at
-  different receivers. ``_HubBus`` holds the lock for the whole fan-out: one total order for all
+  different receivers. ``HubBus`` holds the lock for the whole fan-out: one total order for all
   receivers, as on a real bus, and no receiver skipped;
 - loopback only: the broker binds 127.0.0.1 (can_remote's own default is 0.0.0.0);
 - not given: timestamps of received frames are the broker's ``time.time()`` when it fanned the
@@ -42,7 +39,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
-import http.client
 import os
 import signal
 import subprocess
@@ -51,162 +47,32 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from pathlib import Path
 from typing import IO, Any
-from urllib.parse import urlparse
 
 import can
-import can.cli
-import can.util
 from can.interfaces.virtual import VirtualBus, channels_lock
 
-from aeb_hil.hil_runner.errors import HilError
+from aeb_hil.bus.config import (
+    DEFAULT_BROKER_PORT,
+    LOOPBACK_HOST,
+    VCAN_CHANNEL,
+    BusConfig,
+    _remote_port,
+    broker_answers,
+    broker_url,
+    vcan_available,
+)
+from aeb_hil.bus.errors import HilError
 
-#: can_remote's own default port (``can_remote.DEFAULT_PORT``): the shared broker of ``hil bus``
-DEFAULT_BROKER_PORT = 54701
-LOOPBACK_HOST = "127.0.0.1"
-LOOPBACK_NAMES = frozenset({"127.0.0.1", "localhost", "::1"})
-VCAN_CHANNEL = "vcan0"
-SYS_CLASS_NET = Path("/sys/class/net")
 BROKER_START_TIMEOUT_S = 15.0  # Python start-up plus imports; slow on emulated CPUs
 BROKER_STOP_TIMEOUT_S = 3.0
-BROKER_PROBE_TIMEOUT_S = 1.0
-HUB_INTERFACE = "aeb-hil-hub"  # registered only inside the broker process
+HUB_INTERFACE = "aeb-hil-hub"  # python-can interface (entry point), used inside the broker
 HUB_CHANNEL = "aeb-hil"
 READY_PREFIX = "READY "
 
-# python-can's bus arguments (can.cli.add_bus_arguments) -> bus config keys
-_BUS_ARG_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "can_filters")
-
-
-# --- bus arguments and configuration ---------------------------------------------------------
-def add_bus_arguments(parser: argparse.ArgumentParser, *, filter_arg: bool = False) -> None:
-    """Add python-can's own bus arguments: ``-i``, ``-c``, ``-b``, ``--fd``, ``--bus-kwargs``..."""
-    can.cli.add_bus_arguments(parser, filter_arg=filter_arg)
-
-
-class BusConfig(dict[str, Any]):
-    """Keyword arguments for ``can.Bus`` (a plain dict), plus where they came from.
-
-    ``origin`` is ``"arguments"``, ``"environment"``, ``"config file"``, ``"default"`` (nothing
-    chosen anywhere) or ``"session"`` (made by :func:`default_bus_session`).
-    """
-
-    def __init__(self, data: Mapping[str, Any] | None = None, origin: str = "arguments") -> None:
-        super().__init__(data or {})
-        self.origin = origin
-
-    def describe(self) -> str:
-        return f"{self.get('interface')} {self.get('channel')} ({self.origin})"
-
-
-def vcan_available(name: str = VCAN_CHANNEL, sys_net: Path | None = None) -> bool:
-    """Whether the SocketCAN interface ``name`` exists (``/sys/class/net/NAME``)."""
-    return ((sys_net or SYS_CLASS_NET) / name).exists()
-
-
-def broker_url(port: int, host: str = LOOPBACK_HOST) -> str:
-    return f"ws://{host}:{port}/"
-
-
-def default_bus_config(*, broker_port: int = DEFAULT_BROKER_PORT) -> BusConfig:
-    """The bus with nothing chosen: ``socketcan``/``vcan0`` if it exists, else the local broker."""
-    if vcan_available():
-        return BusConfig({"interface": "socketcan", "channel": VCAN_CHANNEL}, origin="default")
-    return BusConfig({"interface": "remote", "channel": broker_url(broker_port)}, origin="default")
-
-
-def _given_from_args(args: argparse.Namespace | None) -> dict[str, Any]:
-    given: dict[str, Any] = {}
-    if args is None:
-        return given
-    for key in _BUS_ARG_KEYS:
-        value = getattr(args, key, None)
-        if value is not None:
-            given[key] = value
-    given.update(getattr(args, "bus_kwargs", None) or {})
-    return given
-
-
-def bus_config_from_args(args: argparse.Namespace | None = None) -> BusConfig:
-    """The bus of parsed :func:`add_bus_arguments`, else environment/config file, else the default.
-
-    Arguments win over ``CAN_*`` environment variables, which win over the config file
-    (``can.util.load_config``). With no interface anywhere: a channel that is a ``ws://`` URL
-    means ``remote``, any other channel ``socketcan``, no channel the default
-    (:func:`default_bus_config`).
-    """
-    given = _given_from_args(args)
-    sources: list[tuple[str, Mapping[str, Any]]] = [
-        ("arguments", given),
-        ("arguments", can.rc),
-        ("environment", can.util.load_environment_config()),
-        ("config file", can.util.load_file_config()),
-    ]
-    origin = "default"
-    interface = channel = None
-    for name, source in sources:
-        value = source.get("interface") or source.get("bustype")
-        if value and interface is None:
-            interface, origin = value, name
-        if source.get("channel") and channel is None:
-            channel = source["channel"]
-    if interface is None:
-        if channel is None:
-            default = default_bus_config()
-            given.update(default)
-        elif str(channel).startswith(("ws://", "wss://")):
-            given["interface"] = "remote"
-        else:
-            given["interface"] = "socketcan"
-    try:
-        config = can.util.load_config(config=given)
-    except (NotImplementedError, ValueError, TypeError) as exc:  # unknown interface, bad port...
-        raise HilError(f"bad bus configuration: {exc}") from None
-    return BusConfig(config, origin=origin)
-
-
-# --- opening a bus ---------------------------------------------------------------------------
-def _remote_port(config: Mapping[str, Any]) -> int | None:
-    """The port of a ``remote`` config on loopback (a broker this machine can run), else None."""
-    if config.get("interface") != "remote":
-        return None
-    url = urlparse(str(config.get("channel") or ""))
-    if url.scheme != "ws" or url.hostname not in LOOPBACK_NAMES:
-        return None
-    try:
-        return url.port or None
-    except ValueError:
-        return None
-
-
-def open_bus(config: Mapping[str, Any] | None = None, **overrides: Any) -> can.BusABC:
-    """Open the bus ``config`` (e.g. from :func:`bus_config_from_args`) with ``overrides``.
-
-    Raises :class:`HilError` with one line naming interface and channel if it cannot be opened.
-    """
-    cfg: dict[str, Any] = dict(config or {})
-    cfg.update(overrides)
-    if not cfg.get("interface"):
-        cfg = {**default_bus_config(), **{k: v for k, v in cfg.items() if v is not None}}
-    interface = cfg.pop("interface")
-    channel = cfg.pop("channel", None)
-    where = f"{interface} channel {channel}"
-    port = _remote_port({"interface": interface, "channel": channel})
-    if port is not None and not broker_answers(port):
-        raise HilError(
-            f"cannot open bus {where}: no bus broker answers there "
-            f"(start one with `hil bus --port {port}`)"
-        )
-    try:
-        return can.Bus(channel=channel, interface=interface, ignore_config=True, **cfg)
-    except Exception as exc:  # every backend raises its own types (CanError, OSError, assert...)
-        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise HilError(f"cannot open bus {where}: {text}") from exc
-
 
 # --- the broker ------------------------------------------------------------------------------
-class _HubBus(VirtualBus):
+class HubBus(VirtualBus):
     """The broker-side bus of one client: a ``virtual`` bus whose fan-out holds the channel lock.
 
     Holding ``channels_lock`` while the frame is put into every other client's queue gives all
@@ -241,10 +107,10 @@ def serve_broker(
 
     ``on_ready(port)`` is called once the socket listens. SIGTERM stops it like Ctrl-C.
     """
-    from can.interfaces import BACKENDS
     from can_remote.server import RemoteServer
 
-    BACKENDS[HUB_INTERFACE] = (_HubBus.__module__, _HubBus.__name__)
+    # HubBus is python-can's interface HUB_INTERFACE through the package's ``can.interface``
+    # entry point (pyproject.toml): nothing in python-can is patched
     server = RemoteServer(
         LOOPBACK_HOST, port, interface=HUB_INTERFACE, channel=HUB_CHANNEL, ignore_config=True
     )
@@ -265,24 +131,6 @@ def serve_broker(
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
-
-
-def broker_answers(port: int, timeout_s: float = BROKER_PROBE_TIMEOUT_S) -> bool:
-    """Whether a python-can-remote broker answers HTTP on 127.0.0.1:``port``.
-
-    A HEAD request is answered by the broker's HTTP handler without joining the bus; its
-    ``Server`` header names python-can.
-    """
-    conn = http.client.HTTPConnection(LOOPBACK_HOST, port, timeout=timeout_s)
-    try:
-        conn.request("HEAD", "/")
-        response = conn.getresponse()
-        response.read()
-        return "python-can/" in (response.getheader("Server") or "")
-    except (OSError, http.client.HTTPException):
-        return False
-    finally:
-        conn.close()
 
 
 # strong references: a dropped handle of a running broker is still found (and stoppable)
@@ -327,9 +175,9 @@ class BrokerProcess:
 
     @classmethod
     def start(cls, port: int = 0, timeout_s: float = BROKER_START_TIMEOUT_S) -> BrokerProcess:
-        """Start ``python -m aeb_hil.hil_runner.transport --port PORT``; wait until it listens."""
+        """Start ``python -m aeb_hil.bus.broker --port PORT``; wait until it listens."""
         stderr = tempfile.TemporaryFile()
-        argv = [sys.executable, "-m", "aeb_hil.hil_runner.transport", "--port", str(port)]
+        argv = [sys.executable, "-m", "aeb_hil.bus.broker", "--port", str(port)]
         try:
             proc = subprocess.Popen(
                 argv,
@@ -466,90 +314,9 @@ def session_env(config: Mapping[str, Any]) -> dict[str, str]:
     return env
 
 
-# --- hil bus ---------------------------------------------------------------------------------
-def _pidfile(port: int) -> Path:
-    return Path(tempfile.gettempdir()) / f"aeb-hil-broker-{os.getuid()}-{port}.pid"
-
-
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser(
-        "bus",
-        help="run the default bus broker, or show which bus the tools use",
-        description=(
-            "Run the default multi-process bus (a python-can-remote broker on 127.0.0.1) in the "
-            "foreground until Ctrl-C, or report which bus the tools would open right now."
-        ),
-    )
-    p.add_argument(
-        "--port", type=int, default=DEFAULT_BROKER_PORT, help="broker port (default %(default)s)"
-    )
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--status", action="store_true", help="show which bus the tools would use")
-    mode.add_argument("--stop", action="store_true", help="stop a broker started by `hil bus`")
-    p.set_defaults(func=cmd_bus)
-
-
-def cmd_bus(args: argparse.Namespace) -> int:
-    if not 0 < args.port < 65536:
-        raise HilError(f"--port must be 1..65535, got {args.port}")
-    if args.status:
-        return _bus_status(args.port)
-    if args.stop:
-        return _bus_stop(args.port)
-    if broker_answers(args.port):
-        raise HilError(f"a bus broker already answers at {broker_url(args.port)}")
-    pidfile = _pidfile(args.port)
-
-    def ready(port: int) -> None:
-        pidfile.write_text(f"{os.getpid()}\n")
-        print(f"bus broker on {broker_url(port)} (loopback only); Ctrl-C stops", flush=True)
-        print(f"  other tools: -i remote -c {broker_url(port)}", flush=True)
-
-    try:
-        serve_broker(args.port, on_ready=ready)
-    except OSError as exc:
-        raise HilError(f"cannot listen on {LOOPBACK_HOST}:{args.port}: {exc.strerror}") from None
-    finally:
-        with contextlib.suppress(OSError):
-            pidfile.unlink()
-    print("bus broker stopped", flush=True)
-    return 0
-
-
-def _bus_status(port: int) -> int:
-    config = bus_config_from_args(None)
-    print(f"bus: {config.describe()}")
-    print(f"vcan0: {'present' if vcan_available() else 'absent (no SocketCAN vcan0)'}")
-    state = "answering" if broker_answers(port) else "not running"
-    print(f"broker {broker_url(port)}: {state}")
-    return 0
-
-
-def _bus_stop(port: int) -> int:
-    pidfile = _pidfile(port)
-    try:
-        pid = int(pidfile.read_text().strip())
-    except (OSError, ValueError):
-        raise HilError(f"no broker started by `hil bus` on port {port}") from None
-    try:
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        cmdline = b""
-    if b"hil" not in cmdline:
-        with contextlib.suppress(OSError):
-            pidfile.unlink()
-        raise HilError(f"the broker of port {port} (pid {pid}) is not running")
-    os.kill(pid, signal.SIGTERM)
-    deadline = time.monotonic() + BROKER_STOP_TIMEOUT_S
-    while broker_answers(port) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    print(f"stopped the bus broker on port {port} (pid {pid})")
-    return 0
-
-
-# --- python -m aeb_hil.hil_runner.transport: the broker child of BrokerProcess ---------------
+# --- python -m aeb_hil.bus.broker: the broker child of BrokerProcess ---------------
 def _broker_main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m aeb_hil.hil_runner.transport")
+    parser = argparse.ArgumentParser(prog="python -m aeb_hil.bus.broker")
     parser.add_argument("--port", type=int, default=DEFAULT_BROKER_PORT)
     args = parser.parse_args(argv)
 
@@ -570,7 +337,7 @@ def _broker_main(argv: Sequence[str] | None = None) -> int:
     try:
         serve_broker(args.port, on_ready=ready)
     except OSError as exc:
-        print(f"error: cannot listen on {LOOPBACK_HOST}:{args.port}: {exc}", file=sys.stderr)
+        print(f"error: cannot listen on {LOOPBACK_HOST}:{args.port}: {exc}", file=sys.stderr)  # noqa: T201
         return 1
     return 0
 

@@ -1,0 +1,168 @@
+"""The lockstep protocol of ``hil.dbc``, both ends, in one place.
+
+The plant is the master of simulated time. After the frames due at a step ``k`` where lockstep
+work is due (``Schedule.tick_due``), it sends ``HIL_Tick(Step=k, RunId)`` and waits until every
+lockstep node has answered ``HIL_TickDone(Step=k, NodeId, RunId)``; a node answers after its
+outputs for ``k`` are on the bus. Frames that arrive while the master waits are handed to it
+stamped with step ``k``. Before the run, the master repeats ``HIL_Tick(0)`` (the handshake; no
+work is due at step 0) every :data:`HANDSHAKE_REPEAT_S` until every node has answered: they are
+up and listening.
+
+On the node side (:func:`serve`), frames received between two ticks are delivered with the time
+of the tick that consumes them, exactly as the inprocess loop delivers them, which is what makes
+lockstep compute the same numbers as inprocess. ``HIL_RunControl`` Stop or Shutdown ends it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import can
+
+from aeb_hil.bus.clock import STEP_NS
+from aeb_hil.bus.schedule import Schedule
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.dbc.enums import NodeId, RunCommand
+
+HANDSHAKE_REPEAT_S = 0.2
+DEFAULT_TICK_TIMEOUT_S = 5.0
+RECV_SLICE_S = 0.5  # longest blocking receive while waiting (a deadline is seen this fast)
+SERVE_POLL_S = 0.2
+STOP_COMMANDS = frozenset({RunCommand.STOP, RunCommand.SHUTDOWN})
+
+
+class LockstepError(RuntimeError):
+    """A lockstep node did not answer in time."""
+
+
+FrameHandler = Callable[[can.Message, int], Any]
+
+
+class LockstepMaster:
+    """The plant's end: ``HIL_Tick`` out, every ``HIL_TickDone`` back.
+
+    ``on_frame(msg, now_ns)`` receives every other frame that arrives while it waits.
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: Codec,
+        on_frame: FrameHandler,
+        *,
+        nodes: Iterable[int] = (NodeId.ECU,),
+        tick_timeout_s: float = DEFAULT_TICK_TIMEOUT_S,
+        run_id: int = 0,
+    ) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.on_frame = on_frame
+        self.nodes = frozenset(int(n) for n in nodes)
+        self.tick_timeout_s = tick_timeout_s
+        self.run_id = run_id
+        self._done_id = codec.frame_id("HIL_TickDone")
+
+    def _send_tick(self, step: int) -> None:
+        self.bus.send(self.codec.encode("HIL_Tick", {"Step": step, "RunId": self.run_id}))
+
+    def _wait_done(self, step: int, timeout_s: float) -> None:
+        """Handle frames until every node has answered ``HIL_TickDone(step)``."""
+        waiting = set(self.nodes)
+        deadline = time.monotonic() + timeout_s
+        now_ns = step * STEP_NS
+        while waiting:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise LockstepError(
+                    f"no HIL_TickDone({step}) from node(s) {sorted(waiting)} within {timeout_s:g} s"
+                )
+            msg = self.bus.recv(timeout=min(remaining, RECV_SLICE_S))
+            if msg is None:
+                continue
+            if msg.arbitration_id == self._done_id and not msg.is_extended_id:
+                frame = self.codec.decode(msg)
+                if frame is not None and frame.fresh and int(frame.signals["Step"]) == step:
+                    waiting.discard(int(frame.signals["NodeId"]))
+            else:
+                self.on_frame(msg, now_ns)
+
+    def handshake(self, timeout_s: float) -> None:
+        """``HIL_Tick(0)`` repeated until every node answers (they are up and listening)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._send_tick(0)
+            try:
+                self._wait_done(0, HANDSHAKE_REPEAT_S)
+                return
+            except LockstepError:
+                if time.monotonic() > deadline:
+                    raise LockstepError(
+                        f"lockstep node(s) {sorted(self.nodes)} did not answer HIL_Tick within "
+                        f"{timeout_s:g} s: is the ECU running and on this bus?"
+                    ) from None
+
+    def exchange(self, step: int) -> None:
+        """The tick/done exchange of ``step``: every node has done its work when this returns."""
+        self._send_tick(step)
+        self._wait_done(step, self.tick_timeout_s)
+
+
+class TickedNode:
+    """What :func:`serve` drives: ``receive(msg, now_ns)`` stores, ``tick(now_ns)`` computes and
+    sends. (A protocol in spirit; any object with the two methods will do.)"""
+
+    def receive(self, msg: can.Message, now_ns: int) -> Any: ...
+
+    def tick(self, now_ns: int) -> Any: ...
+
+
+def serve(
+    node: Any,
+    bus: can.BusABC,
+    codec: Codec,
+    schedule: Schedule,
+    stop: threading.Event,
+    *,
+    node_id: int = NodeId.ECU,
+) -> int:
+    """A node's end: answer every ``HIL_Tick(k)`` with ``HIL_TickDone(k)`` after the work due at
+    ``k``; until ``stop`` is set or ``HIL_RunControl`` says Stop/Shutdown. Returns 0."""
+    tick_id = codec.frame_id("HIL_Tick")
+    control_id = codec.frame_id("HIL_RunControl")
+    pending: list[can.Message] = []
+    last_step = 0
+    while not stop.is_set():
+        msg = bus.recv(timeout=SERVE_POLL_S)
+        if msg is None:
+            continue
+        if msg.is_extended_id:
+            pending.append(msg)
+        elif msg.arbitration_id == tick_id:
+            tick = codec.decode(msg)
+            if tick is None or not tick.fresh:
+                continue
+            step = int(tick.signals["Step"])
+            if step > last_step:
+                now_ns = step * STEP_NS
+                for frame in pending:
+                    node.receive(frame, now_ns)
+                pending.clear()
+                if schedule.tick_due(step):
+                    node.tick(now_ns)
+                last_step = step
+            bus.send(
+                codec.encode(
+                    "HIL_TickDone",
+                    {"Step": step, "NodeId": int(node_id), "RunId": tick.signals["RunId"]},
+                )
+            )
+        elif msg.arbitration_id == control_id:
+            ctl = codec.decode(msg)
+            if ctl is not None and ctl.fresh and ctl.signals.get("Command") in STOP_COMMANDS:
+                return 0
+        else:
+            pending.append(msg)
+    return 0

@@ -1,0 +1,114 @@
+"""``aeb-ecu``: the AEB ECU emulator as a process on a bus, in lockstep or realtime.
+
+- ``--mode lockstep``: answers the plant's ``HIL_Tick(k)`` with ``HIL_TickDone(k)`` after its
+  outputs for step k are on the bus (:func:`aeb_hil.bus.lockstep.serve`);
+- ``--mode realtime``: receives on a python-can Notifier thread (store only) and ticks every
+  ``AEB_BrakeRequest`` period on the monotonic clock, against absolute deadlines.
+
+The V2X key comes from ``--v2x-key-file`` or ``$AEB_HIL_V2X_KEY``; without one the ECU never
+uses V2X data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import can
+
+from aeb_hil.bus.clock import NS_PER_MS, MonotonicClock
+from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
+from aeb_hil.bus.engine import Pacer
+from aeb_hil.bus.errors import USER_ERRORS, report_error
+from aeb_hil.bus.lockstep import serve
+from aeb_hil.bus.schedule import Schedule
+from aeb_hil.dbc.codec import Codec
+from aeb_hil.dbc.secoc import load_key
+from aeb_hil.ecu_emulator.node import SYSTEM_NAMES, EcuNode, make_params
+
+NOTIFIER_POLL_S = 0.05
+LATE_BOUND_NS = 2 * NS_PER_MS
+
+
+def run_lockstep(node: EcuNode, bus: can.BusABC, stop: threading.Event) -> int:
+    """Serve ``HIL_Tick`` until ``stop`` is set or run control says stop."""
+    schedule = Schedule((), node.tick_period_steps)
+    return serve(node, bus, node.codec, schedule, stop)
+
+
+class _CallbackListener(can.Listener):
+    def __init__(self, callback: Callable[[can.Message], Any]) -> None:
+        self._callback = callback
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._callback(msg)
+
+
+def run_realtime(node: EcuNode, bus: can.BusABC, stop: threading.Event) -> int:
+    """Receive on a Notifier thread (store only) and tick on the monotonic clock."""
+    clock = MonotonicClock()
+    lock = threading.Lock()
+
+    def on_message(msg: can.Message) -> None:
+        with lock:
+            node.receive(msg, clock.now_ns())
+
+    notifier = can.Notifier(bus, [_CallbackListener(on_message)], timeout=NOTIFIER_POLL_S)
+    pacer = Pacer(clock, node.tick_period_ns, late_bound_ns=LATE_BOUND_NS, skip_late=True)
+    try:
+        n = 0
+        while not stop.is_set():
+            n = pacer.wait(n)
+            with lock:
+                node.tick(clock.now_ns())
+            if notifier.exception is not None:
+                raise notifier.exception
+            n += 1
+    finally:
+        notifier.stop()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="aeb-ecu", description="aeb-hil AEB ECU emulator (sees only vehicle.dbc)"
+    )
+    parser.add_argument("--system", choices=sorted(SYSTEM_NAMES), default="radar")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument(
+        "--v2x-key-file",
+        default=None,
+        help="hex key that authenticates V2X frames (default: $AEB_HIL_V2X_KEY; none: no V2X)",
+    )
+    add_bus_arguments(parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    try:
+        codec = Codec()
+        node = EcuNode(None, codec, make_params(args.system), v2x_key=load_key(args.v2x_key_file))
+        with open_bus(bus_config_from_args(args)) as bus:
+            node.bus = bus
+            if args.mode == "lockstep":
+                return run_lockstep(node, bus, stop)
+            return run_realtime(node, bus, stop)
+    except USER_ERRORS as exc:
+        return report_error(exc, args.debug)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
