@@ -108,6 +108,8 @@ def bus_config_from_args(args: argparse.Namespace | None = None) -> BusConfig:
             interface, origin = value, name
         if source.get("channel") and channel is None:
             channel = source["channel"]
+            if interface is None:
+                origin = name  # a channel chosen without an interface is still a choice
     if interface is None:
         if channel is None:
             default = default_bus_config()

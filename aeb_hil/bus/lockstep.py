@@ -8,6 +8,10 @@ stamped with step ``k``. Before the run, the master repeats ``HIL_Tick(0)`` (the
 work is due at step 0) every :data:`HANDSHAKE_REPEAT_S` until every node has answered: they are
 up and listening.
 
+The device under test answers as ``NodeId`` Ecu (1) or Dut (3): either fills its place. The
+master picks a ``RunId`` per run; an answer with another ``RunId`` is not an answer (and is
+reported: some other run, or someone else, is on this bus).
+
 On the node side (:func:`serve`), frames received between two ticks are delivered with the time
 of the tick that consumes them, exactly as the inprocess loop delivers them, which is what makes
 lockstep compute the same numbers as inprocess. ``HIL_RunControl`` Stop or Shutdown ends it.
@@ -22,20 +26,28 @@ from typing import Any
 
 import can
 
-from aeb_hil.bus.clock import STEP_NS
+from aeb_hil.bus.clock import STEP_NS, ns_to_s
 from aeb_hil.bus.schedule import Schedule
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.enums import NodeId, RunCommand
 
 HANDSHAKE_REPEAT_S = 0.2
 DEFAULT_TICK_TIMEOUT_S = 5.0
-RECV_SLICE_S = 0.5  # longest blocking receive while waiting (a deadline is seen this fast)
+RECV_SLICE_S = (
+    0.05  # longest blocking receive while waiting: a deadline or a stop is seen this fast
+)
 SERVE_POLL_S = 0.2
 STOP_COMMANDS = frozenset({RunCommand.STOP, RunCommand.SHUTDOWN})
+#: the answers that fill the place of the device under test
+DUT_NODE_IDS = frozenset({NodeId.ECU, NodeId.DUT})
 
 
 class LockstepError(RuntimeError):
     """A lockstep node did not answer in time."""
+
+
+class LockstepStopped(RuntimeError):
+    """The master was asked to stop while it waited."""
 
 
 FrameHandler = Callable[[can.Message, int], Any]
@@ -44,7 +56,10 @@ FrameHandler = Callable[[can.Message, int], Any]
 class LockstepMaster:
     """The plant's end: ``HIL_Tick`` out, every ``HIL_TickDone`` back.
 
-    ``on_frame(msg, now_ns)`` receives every other frame that arrives while it waits.
+    ``on_frame(msg, now_ns)`` receives every other frame that arrives while it waits;
+    ``on_foreign(text)`` hears of answers that are not for this run; ``tap(msg, now_ns)`` sees
+    every frame sent and received (a trace on simulated time); ``stop`` ends a wait early.
+    ``places`` are the nodes waited for, each a set of NodeIds that may fill it.
     """
 
     def __init__(
@@ -53,39 +68,73 @@ class LockstepMaster:
         codec: Codec,
         on_frame: FrameHandler,
         *,
-        nodes: Iterable[int] = (NodeId.ECU,),
+        places: Iterable[frozenset[int]] = (DUT_NODE_IDS,),
         tick_timeout_s: float = DEFAULT_TICK_TIMEOUT_S,
         run_id: int = 0,
+        stop: threading.Event | None = None,
+        on_foreign: Callable[[str], Any] | None = None,
+        tap: FrameHandler | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
         self.on_frame = on_frame
-        self.nodes = frozenset(int(n) for n in nodes)
+        self.places = tuple(frozenset(int(n) for n in place) for place in places)
         self.tick_timeout_s = tick_timeout_s
         self.run_id = run_id
+        self.stop = stop
+        self.on_foreign = on_foreign
+        self.tap = tap
         self._done_id = codec.frame_id("HIL_TickDone")
 
     def _send_tick(self, step: int) -> None:
-        self.bus.send(self.codec.encode("HIL_Tick", {"Step": step, "RunId": self.run_id}))
+        now_ns = step * STEP_NS
+        msg = self.codec.encode(
+            "HIL_Tick", {"Step": step, "RunId": self.run_id}, timestamp=ns_to_s(now_ns)
+        )
+        self.bus.send(msg)
+        if self.tap is not None:
+            self.tap(msg, now_ns)
+
+    def _answered(self, msg: can.Message, step: int, waiting: list[frozenset[int]]) -> None:
+        frame = self.codec.decode(msg)
+        if frame is None or not frame.fresh:
+            return
+        node = int(frame.signals["NodeId"])
+        if int(frame.signals["RunId"]) != self.run_id:
+            if self.on_foreign is not None:
+                self.on_foreign(
+                    f"HIL_TickDone of another run (RunId {frame.signals['RunId']}, this run "
+                    f"{self.run_id}) from node {node}"
+                )
+            return
+        if int(frame.signals["Step"]) != step:
+            return
+        for place in waiting:
+            if node in place:
+                waiting.remove(place)
+                return
 
     def _wait_done(self, step: int, timeout_s: float) -> None:
-        """Handle frames until every node has answered ``HIL_TickDone(step)``."""
-        waiting = set(self.nodes)
+        """Handle frames until every place has answered ``HIL_TickDone(step)``."""
+        waiting = list(self.places)
         deadline = time.monotonic() + timeout_s
         now_ns = step * STEP_NS
         while waiting:
+            if self.stop is not None and self.stop.is_set():
+                raise LockstepStopped(f"stopped while waiting for HIL_TickDone({step})")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                ids = " or ".join("/".join(str(n) for n in sorted(p)) for p in waiting)
                 raise LockstepError(
-                    f"no HIL_TickDone({step}) from node(s) {sorted(waiting)} within {timeout_s:g} s"
+                    f"no HIL_TickDone({step}) from node {ids} within {timeout_s:g} s"
                 )
             msg = self.bus.recv(timeout=min(remaining, RECV_SLICE_S))
             if msg is None:
                 continue
+            if self.tap is not None:
+                self.tap(msg, now_ns)
             if msg.arbitration_id == self._done_id and not msg.is_extended_id:
-                frame = self.codec.decode(msg)
-                if frame is not None and frame.fresh and int(frame.signals["Step"]) == step:
-                    waiting.discard(int(frame.signals["NodeId"]))
+                self._answered(msg, step, waiting)
             else:
                 self.on_frame(msg, now_ns)
 
@@ -100,23 +149,14 @@ class LockstepMaster:
             except LockstepError:
                 if time.monotonic() > deadline:
                     raise LockstepError(
-                        f"lockstep node(s) {sorted(self.nodes)} did not answer HIL_Tick within "
-                        f"{timeout_s:g} s: is the ECU running and on this bus?"
+                        f"no answer to HIL_Tick within {timeout_s:g} s: is the ECU running, on "
+                        "this bus, and does it speak HIL_Tick? (if not: --mode realtime)"
                     ) from None
 
     def exchange(self, step: int) -> None:
         """The tick/done exchange of ``step``: every node has done its work when this returns."""
         self._send_tick(step)
         self._wait_done(step, self.tick_timeout_s)
-
-
-class TickedNode:
-    """What :func:`serve` drives: ``receive(msg, now_ns)`` stores, ``tick(now_ns)`` computes and
-    sends. (A protocol in spirit; any object with the two methods will do.)"""
-
-    def receive(self, msg: can.Message, now_ns: int) -> Any: ...
-
-    def tick(self, now_ns: int) -> Any: ...
 
 
 def serve(
@@ -129,7 +169,9 @@ def serve(
     node_id: int = NodeId.ECU,
 ) -> int:
     """A node's end: answer every ``HIL_Tick(k)`` with ``HIL_TickDone(k)`` after the work due at
-    ``k``; until ``stop`` is set or ``HIL_RunControl`` says Stop/Shutdown. Returns 0."""
+    ``k``; until ``stop`` is set or ``HIL_RunControl`` says Stop/Shutdown. Returns 0.
+
+    ``node`` has ``receive(msg, now_ns)`` (store) and ``tick(now_ns)`` (compute and send)."""
     tick_id = codec.frame_id("HIL_Tick")
     control_id = codec.frame_id("HIL_RunControl")
     pending: list[can.Message] = []

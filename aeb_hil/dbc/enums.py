@@ -51,6 +51,14 @@ class AebTrigger(IntEnum):
     TYPE_B = 4
 
 
+class ActuationMode(IntEnum):
+    """Which signal of AEB_BrakeRequest the brakes act on. VAL_ of
+    ``AEB_BrakeRequest.ActuationMode``."""
+
+    PEDAL = 0
+    DECEL = 1
+
+
 class AuthTarget(IntEnum):
     """What a V2X authenticator frame covers: its SecOC data ID. VAL_ of
     ``V2X_RemoteAuth.AuthTarget``, ``V2X_MapAuth.AuthTarget``."""
@@ -117,6 +125,8 @@ class EndReason(IntEnum):
     TIMEOUT = 4
     ABORTED = 5
     NODE_LOST = 6
+    EGO_CLEARED = 7
+    SCENARIO_END = 8
 
 
 class FaultFlag(IntFlag):

@@ -78,6 +78,7 @@ def num(x: float) -> str:
 AEB_STATE = ((0, "Off"), (1, "Standby"), (2, "Warning"), (3, "Braking"), (4, "Hold"), (5, "Fault"))
 AEB_STAGE = ((0, "None"), (1, "LevelA"), (2, "LevelB"), (3, "LevelC"), (4, "TypeBProfile"))
 ACTIVE_SYSTEM = ((0, "None"), (1, "Radar"), (2, "TypeA"), (3, "TypeB"))
+ACTUATION_MODE = ((0, "Pedal"), (1, "Decel"))
 AEB_TRIGGER = (
     (0, "None"),
     (1, "TtcRadar"),
@@ -233,19 +234,54 @@ def _ecu_messages() -> list[Msg]:
             0x0A0,
             "AEB_ECU",
             10,
-            "AEB ECU output every 10 ms: deceleration request of the merged AEB, brake-pedal "
-            "command of the acceleration controller, throttle cut, warning, state, stage and "
-            "active system.",
+            "AEB ECU output every 10 ms: what the brakes do (ActuationMode Pedal: BrakePedalCmd; "
+            "Decel: the ESC tracks DecelRequest while BrakeRequestActive), throttle cut, warning, "
+            "state, stage and active system. The plant uses a frame only if its CRC-8, alive "
+            "counter (step 1 to 3) and every signal range are valid, and falls back to the "
+            "driver when no valid frame arrived for 30 ms (3 periods): a DUT fault. "
+            "See docs/dut-contract.md.",
             (
                 *E2E,
-                Sig("BrakeRequestActive", 12, 1, comment="1 while the AEB requests braking"),
-                Sig("ThrottleCut", 13, 1, comment="1 = driver throttle overridden to zero"),
+                Sig(
+                    "BrakeRequestActive",
+                    12,
+                    1,
+                    comment="1 while the AEB requests braking; Decel mode brakes only while 1",
+                ),
+                Sig("ThrottleCut", 13, 1, comment="1 = driver throttle cut to zero (latches)"),
                 Sig("WarningRequest", 14, 1, comment="1 = driver warning (display/acoustic)"),
-                Sig("DecelRequest", 16, 11, 0.01, 0.0, 0.0, 15.0, "m/s^2", comment="Desired decel"),
-                Sig("BrakePedalCmd", 27, 10, 0.001, 0.0, 0.0, 1.0, "", comment="Pedal 0..1"),
+                Sig(
+                    "DecelRequest",
+                    16,
+                    11,
+                    0.01,
+                    0.0,
+                    0.0,
+                    15.0,
+                    "m/s^2",
+                    comment="Desired decel; Decel mode: the ESC tracks it, capped at 10 m/s^2",
+                ),
+                Sig(
+                    "BrakePedalCmd",
+                    27,
+                    10,
+                    0.001,
+                    0.0,
+                    0.0,
+                    1.0,
+                    "",
+                    comment="Pedal mode: brake demand, 1 = 120 bar master cylinder; else ignored",
+                ),
                 Sig("AebState", 37, 3, choices=AEB_STATE, comment="AEB function state"),
                 Sig("AebStage", 40, 3, choices=AEB_STAGE, comment="Braking stage"),
                 Sig("ActiveSystem", 43, 2, choices=ACTIVE_SYSTEM, comment="Logic driving it"),
+                Sig(
+                    "ActuationMode",
+                    45,
+                    1,
+                    choices=ACTUATION_MODE,
+                    comment="Which signal brakes: 0 Pedal (BrakePedalCmd), 1 Decel (DecelRequest)",
+                ),
             ),
             ("ESC", "VCU"),
         ),
@@ -503,6 +539,8 @@ HIL_END = (
     (4, "Timeout"),
     (5, "Aborted"),
     (6, "NodeLost"),
+    (7, "EgoCleared"),
+    (8, "ScenarioEnd"),
 )
 
 HIL_NODES = (
@@ -520,10 +558,13 @@ def hil_messages() -> list[Msg]:
             "PLANT",
             10,
             "Lockstep: the plant has sent every frame due up to simulated step Step (1 ms "
-            "steps); each lockstep node runs the work due at that step and answers HIL_TickDone.",
+            "steps); each lockstep node runs the work due at that step and answers HIL_TickDone "
+            "with the same Step and RunId. One tick per 10 ms (the AEB_BrakeRequest period); "
+            "Step 0, repeated every 200 ms until answered, is the handshake (no work is due). "
+            "No answer within 5 s: the DUT has hung. See docs/dut-contract.md.",
             (
                 Sig("Step", 0, 32, unit="ms", comment="Simulated time in ms since run start"),
-                Sig("RunId", 32, 16, comment="Run identifier"),
+                Sig("RunId", 32, 16, comment="Run identifier: answer it unchanged"),
             ),
             ("AEB_ECU", "HIL_RUNNER"),
             e2e=False,
@@ -536,9 +577,15 @@ def hil_messages() -> list[Msg]:
             10,
             "Lockstep: a node finished the work due at Step (its outputs are already on the bus).",
             (
-                Sig("Step", 0, 32, unit="ms"),
-                Sig("NodeId", 32, 8, choices=HIL_NODE),
-                Sig("RunId", 40, 16),
+                Sig("Step", 0, 32, unit="ms", comment="The Step of the HIL_Tick answered"),
+                Sig(
+                    "NodeId",
+                    32,
+                    8,
+                    choices=HIL_NODE,
+                    comment="The device under test answers as Ecu (1) or Dut (3)",
+                ),
+                Sig("RunId", 40, 16, comment="The RunId of the HIL_Tick answered"),
             ),
             ("PLANT",),
             e2e=False,
@@ -564,7 +611,8 @@ def hil_messages() -> list[Msg]:
             0x7E1,
             "PLANT",
             100,
-            "Plant run status: running/ended and why, with the current simulated step.",
+            "Plant run status: sent once when a run ends (Status Ended, why, the last simulated "
+            "step, the run's RunId); a DUT may use it to know the run is over.",
             (
                 Sig("Status", 0, 3, choices=HIL_STATUS),
                 Sig("EndReason", 3, 4, choices=HIL_END),
@@ -677,6 +725,12 @@ ENUMS: tuple[tuple[str, str, tuple[tuple[str, str], ...], tuple[tuple[int, str],
         ACTIVE_SYSTEM,
     ),
     ("AebTrigger", "What started the braking.", (("AEB_Status", "AebTrigger"),), AEB_TRIGGER),
+    (
+        "ActuationMode",
+        "Which signal of AEB_BrakeRequest the brakes act on.",
+        (("AEB_BrakeRequest", "ActuationMode"),),
+        ACTUATION_MODE,
+    ),
     (
         "AuthTarget",
         "What a V2X authenticator frame covers: its SecOC data ID.",

@@ -79,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--system", choices=sorted(SYSTEM_NAMES), default="radar")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="realtime")
+    parser.add_argument(
+        "--actuation",
+        choices=("pedal", "decel"),
+        default="pedal",
+        help="brake with the PI controller's pedal command (the paper) or a deceleration request "
+        "the ESC tracks (default %(default)s)",
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     parser.add_argument(
         "--v2x-key-file",
@@ -100,7 +107,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         codec = Codec()
-        node = EcuNode(None, codec, make_params(args.system), v2x_key=load_key(args.v2x_key_file))
+        node = EcuNode(
+            None,
+            codec,
+            make_params(args.system),
+            v2x_key=load_key(args.v2x_key_file),
+            actuation=args.actuation,
+        )
         with open_bus(bus_config_from_args(args)) as bus:
             node.bus = bus
             if args.mode == "lockstep":

@@ -24,7 +24,14 @@ from aeb_hil.bus.clock import NS_PER_S, ns_to_s
 from aeb_hil.bus.receiver import Entry, Receiver
 from aeb_hil.bus.schedule import period_steps
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.enums import RADAR_PREFIX, SYSTEM_NAMES, ActiveSystem, FaultFlag
+from aeb_hil.dbc.enums import (
+    RADAR_PREFIX,
+    SYSTEM_NAMES,
+    ActiveSystem,
+    ActuationMode,
+    AebState,
+    FaultFlag,
+)
 from aeb_hil.dbc.secoc import SecOcReceiver
 from aeb_hil.ecu_emulator import inputs
 from aeb_hil.ecu_emulator.friction import FrictionEstimate, FrictionEstimator
@@ -69,10 +76,15 @@ class EcuNode:
         node_params: EcuNodeParams | None = None,
         estimator: FrictionEstimator | None = None,
         v2x_key: bytes | None = None,
+        actuation: str = "pedal",
     ) -> None:
         self.bus = bus
         self.codec = codec
         self.params = params
+        try:
+            self.actuation = ActuationMode[actuation.upper()]
+        except KeyError:
+            raise ValueError(f"actuation: {actuation!r} is not one of pedal, decel") from None
         self.node_params = node_params or EcuNodeParams()
         self.estimator = estimator or FrictionEstimator()
         self.state = logic.initial_state(params)
@@ -96,6 +108,9 @@ class EcuNode:
             for name in ("AEB_Status", "AEB_FrictionEstimate")
         }
         self._e2e_hold_ns = round(self.node_params.e2e_fault_hold_s * NS_PER_S)
+        self._hold_decel_mps2 = (
+            params.radar.hold_pedal_cmd * params.controller.decel_per_unit_pedal_mps2
+        )
         self.tracks = TrackerState()
         self._trust = TrustState()
         self._last_tyre_rx_ns: int | None = None
@@ -193,17 +208,24 @@ class EcuNode:
 
     # --- encode (values clip to the DBC ranges in the codec) ----------------------------------
     def _brake_request(self, out: logic.EcuOutputs, now_s: float) -> can.Message:
+        # Pedal: the plant applies our PI controller's pedal; Decel: the ESC tracks the request,
+        # and holds the car at standstill (state HOLD) with the hold pedal's deceleration
+        decel_mode = self.actuation == ActuationMode.DECEL
+        decel = out.decel_request_mps2
+        if decel_mode and out.state == AebState.HOLD:
+            decel = max(decel, self._hold_decel_mps2)
         return self.codec.encode(
             "AEB_BrakeRequest",
             {
-                "BrakeRequestActive": int(out.decel_request_mps2 > 0.0),
+                "BrakeRequestActive": int(decel > 0.0),
                 "ThrottleCut": int(out.throttle_cut),
                 "WarningRequest": int(out.warning),
-                "DecelRequest": out.decel_request_mps2,
-                "BrakePedalCmd": out.brake_pedal_cmd,
+                "DecelRequest": decel,
+                "BrakePedalCmd": 0.0 if decel_mode else out.brake_pedal_cmd,
                 "AebState": int(out.state),
                 "AebStage": int(out.stage),
                 "ActiveSystem": int(out.active_system),
+                "ActuationMode": int(self.actuation),
             },
             timestamp=now_s,
             saturate=True,

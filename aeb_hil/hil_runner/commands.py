@@ -51,7 +51,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--kill",
         default=None,
         metavar="NODE@S",
-        help="fault: kill the ecu or plant process S seconds after the start (ecu@2.5)",
+        help="fault injection: kill the DUT (ecu or dut) or the plant S simulated seconds "
+        "after the scenario start, e.g. ecu@2.5",
     )
     p.add_argument("--mode", choices=MODES, default="lockstep")
     p.add_argument("--dut", choices=("builtin", "external"), default="builtin")
@@ -59,8 +60,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--start-timeout",
         type=float,
-        default=30.0,
-        help="seconds to wait for the ECU/DUT to answer on the bus",
+        default=3.0,
+        metavar="S",
+        help="seconds the plant waits for the DUT's first answer (HIL_TickDone in lockstep, "
+        "AEB_BrakeRequest in realtime); a DUT silent longer FAILs (default %(default)g)",
+    )
+    p.add_argument(
+        "--actuation",
+        choices=("pedal", "decel"),
+        default="pedal",
+        help="how the built-in ECU brakes: the PI controller's pedal command (the paper) or a "
+        "deceleration request the ESC tracks (default %(default)s)",
     )
     p.add_argument("--trace", type=Path, default=None, help="record the bus (.log/.asc/.blf)")
     p.add_argument("--json", type=Path, default=None, help="write the result JSON here")
@@ -148,6 +158,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         dut_external=external,
         start_timeout_s=args.start_timeout,
         kill=args.kill,
+        actuation=args.actuation,
     )
     wall_s = time.monotonic() - started
     record = dict(result.record)
@@ -164,25 +175,40 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         plot_run({**record, "series": series(result.truth)}, args.plot)
         print(f"plot: {args.plot}")
-    return 0
+    return exit_status(record)
+
+
+EXIT_INVALID = 3  # the bench could not run the scenario as specified (docs/dut-contract.md)
+
+
+def exit_status(record: dict[str, Any]) -> int:
+    """0 for a valid run whatever its verdict, 3 for an INVALID one."""
+    return EXIT_INVALID if record.get("verdict") == "INVALID" else 0
 
 
 def format_verdict(r: dict[str, Any]) -> str:
     def num(value: Any, fmt: str) -> str:
         return "-" if value is None else format(value, fmt)
 
-    verdict = "COLLISION" if r["collision"] else "AVOIDED"
+    verdict = r.get("verdict") or ("FAIL" if r["collision"] else "PASS")
+    reason = r.get("verdict_reason") or ""
     lines = [
-        f"{verdict}: system={r['system']} field={r['field']} mu={r['mu']:g} "
-        f"mu_map={r['mu_map']:g} ego={r['ego_kph']:g} km/h target={r['target_kph']:g} km/h "
-        f"mode={r['mode']}",
-        f"  impact speed {r['impact_speed_kph']:.1f} km/h, min gap {r['min_gap_m']:.2f} m, "
+        f"{verdict}: {reason}",
+        f"  system={r['system']} field={r['field']} mu={r['mu']:g} mu_map={r['mu_map']:g} "
+        f"ego={r['ego_kph']:g} km/h target={r['target_kph']:g} km/h mode={r['mode']}"
+        + (f" bus={r['bus']}" if r.get("bus") else ""),
+        f"  {'collision' if r['collision'] else 'no collision'}, impact speed "
+        f"{r['impact_speed_kph']:.1f} km/h, min gap {r['min_gap_m']:.2f} m, "
         f"AEB {'activated' if r['aeb_activated'] else 'not activated'}",
         f"  braking started {num(r['brake_start_distance_m'], '.1f')} m before the conflict "
         f"point, stopped {num(r['stop_distance_m'], '.2f')} m short of the target's path",
         f"  peak decel {r['peak_decel_mps2']:.2f} m/s^2, peak jerk {r['peak_jerk_mps3']:.0f} "
         f"m/s^3, {r['duration_s']:.2f} s simulated ({r.get('end_reason', '')})",
     ]
+    for fault in r.get("dut_faults") or ():
+        lines.append(f"  DUT fault {fault['kind']} at {fault['t_s']:.3f} s: {fault['detail']}")
+    for text in r.get("invalid_reasons") or ():
+        lines.append(f"  invalid: {text}")
     return "\n".join(lines)
 
 
@@ -210,7 +236,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         score = f", score {100 * g['score']:.1f} %" if "score" in g else ""
         print(
             f"{g['system']:>7} {g['field']:>10} mu={g['mu']:g} map={g['mu_map'] or g['mu']:g}: "
-            f"{g['avoided']}/{g['cells']} avoided, {g['collisions']} collisions"
+            f"{g['avoided']}/{g['cells']} avoided, {g['collisions']} collisions, "
+            f"{g['passed']} PASS / {g['failed']} FAIL / {g['invalid']} INVALID"
             f"{', ' + str(g['errors']) + ' errors' if g['errors'] else ''}{score}"
         )
     print(

@@ -68,12 +68,20 @@ def _num(value: Any, fmt: str, none: str = "-") -> str:
 
 
 def verdict_text(record: Mapping[str, Any]) -> str:
-    """``AVOIDED``, ``COLLISION at 23.4 km/h`` or ``ERROR``."""
+    """``PASS: AVOIDED``, ``FAIL: collision at 23.4 km/h``, ``INVALID: ...`` or ``ERROR``;
+    results written before verdicts existed: ``AVOIDED`` or ``COLLISION at 23.4 km/h``."""
     if "error" in record:
         return "ERROR"
     if record.get("collision"):
-        return f"COLLISION at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
-    return "AVOIDED"
+        happened = f"COLLISION at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
+    else:
+        happened = "AVOIDED"
+    verdict = record.get("verdict")
+    if verdict is None:
+        return happened
+    if verdict == "PASS":
+        return f"PASS: {happened}"
+    return f"{verdict}: {record.get('verdict_reason') or happened}"
 
 
 def scenario_text(record: Mapping[str, Any]) -> str:

@@ -3,14 +3,28 @@
 The runner starts ``aeb-ecu`` (or the DUT command) and ``aeb-plant`` in sessions of their own,
 hands them the bus through python-can's ``CAN_INTERFACE``/``CAN_CHANNEL`` variables and the
 run's V2X key through ``$AEB_HIL_V2X_KEY``, watches them, and reads the plant's ground truth
-when it has finished. A node that dies, or a plant that does not finish, ends the run with one
-:class:`~aeb_hil.bus.errors.HilError` naming it; nothing is left running.
+when it has finished.
+
+What the runner decides (docs/dut-contract.md, "Faults and verdicts"):
+
+- the DUT's process exits during the run: a DUT fault ``exited`` (the run ends at once: the
+  plant is stopped within one poll, :data:`PROCESS_POLL_S`), never a pass;
+- a DUT command that cannot be started, a plant that dies or does not finish: the bench could
+  not run the scenario, one :class:`~aeb_hil.bus.errors.HilError` naming it;
+- ``--kill NODE@S``: the plant pauses at S simulated seconds (lockstep; it only reports the
+  point in realtime) on a control pipe of its own, the runner kills the node, then resumes;
+- in realtime, a trace whose bench frames show gaps in their alive counters lost frames: the
+  run is INVALID (lockstep traces are written by the plant itself, on simulated time).
+
+Nothing is left running.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import secrets
+import select
 import shlex
 import subprocess
 import sys
@@ -18,27 +32,34 @@ import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from aeb_hil.bus.broker import default_bus_session, session_env
 from aeb_hil.bus.config import open_bus, vcan_available
 from aeb_hil.bus.errors import HilError
+from aeb_hil.bus.recorder import TraceRecorder
+from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.secoc import KEY_ENV
 from aeb_hil.hil_runner.scenario import Scenario
 from aeb_hil.hil_runner.sim import RunResult, result_record, run_key
+from aeb_hil.plant.config import RUN_ID_MAX, PlantConfig
+from aeb_hil.plant.node import PlantNode, plant_schedule
 from aeb_hil.plant.truth import load_truth
 
 PROCESS_POLL_S = 0.05
 STOP_GRACE_S = 2.0
+PLANT_STOP_S = 10.0  # a stopped plant writes its truth within this
 ECU_MODULE = "aeb_hil.ecu_emulator.cli"
 PLANT_MODULE = "aeb_hil.plant.cli"
 RUN_TIME_FACTOR = 20  # a run may take this many times its simulated time before it times out
-KILL_NODES = {"ecu": "ECU", "dut": "DUT", "plant": "plant"}
+DUT = "DUT"  # the device under test: our ECU emulator or the user's command
+KILL_NODES = {"ecu": DUT, "dut": DUT, "plant": "plant"}
 
 
 def parse_kill(kill: str | None) -> tuple[str, float] | None:
-    """``"ecu@2.5"`` -> ("ECU", 2.5); None stays None."""
+    """``"ecu@2.5"`` -> ("DUT", 2.5) (ecu and dut both name the device under test)."""
     if not kill:
         return None
     node, _, when = kill.partition("@")
@@ -46,7 +67,7 @@ def parse_kill(kill: str | None) -> tuple[str, float] | None:
         seconds = float(when)
     except ValueError:
         seconds = -1.0
-    if node.lower() not in KILL_NODES or not seconds >= 0:
+    if node.lower() not in KILL_NODES or not 0.0 <= seconds < 1e6:
         raise HilError(f"--kill: {kill!r} is not NODE@SECONDS with NODE ecu, dut or plant")
     return KILL_NODES[node.lower()], seconds
 
@@ -73,7 +94,9 @@ class Processes:
         scripts = str(Path(sys.executable).parent)
         self.env["PATH"] = os.pathsep.join([scripts, self.env.get("PATH", "")])
 
-    def start(self, name: str, argv: Sequence[str], log: Path) -> subprocess.Popen[bytes]:
+    def start(
+        self, name: str, argv: Sequence[str], log: Path, pass_fds: Sequence[int] = ()
+    ) -> subprocess.Popen[bytes]:
         out = log.open("wb")
         try:
             proc = subprocess.Popen(
@@ -82,6 +105,7 @@ class Processes:
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
                 env=self.env,
+                pass_fds=tuple(pass_fds),
             )
         except OSError as exc:
             raise HilError(f"cannot start {name} ({shlex.join(argv)}): {exc}") from None
@@ -89,13 +113,6 @@ class Processes:
             out.close()
         self.procs[name] = proc
         return proc
-
-    def dead(self) -> tuple[str, int] | None:
-        for name, proc in self.procs.items():
-            code = proc.poll()
-            if code is not None:
-                return name, code
-        return None
 
     def stop_all(self, grace_s: float = STOP_GRACE_S) -> None:
         for proc in self.procs.values():
@@ -131,6 +148,54 @@ def private_bus(config: Mapping[str, Any] | None) -> bool:
     return origin == "default" and not vcan_available()
 
 
+@dataclass
+class _Watch:
+    """What the runner saw while the plant ran."""
+
+    dut_exit: tuple[int, float] | None = None  # (status, wall s after the plant started)
+    killed: list[str] = field(default_factory=list)
+    stopped_plant: bool = False  # the runner stopped the plant (its DUT had gone)
+
+
+class _ControlPipe:
+    """The runner's end of the plant's control pipe (pause points for --kill)."""
+
+    def __init__(self) -> None:
+        self.to_plant_r, self.to_plant_w = os.pipe()
+        self.from_plant_r, self.from_plant_w = os.pipe()
+        self._reader: IO[str] = os.fdopen(self.from_plant_r, "r", encoding="ascii")
+        self._writer: IO[str] = os.fdopen(self.to_plant_w, "w", encoding="ascii")
+
+    @property
+    def child_fds(self) -> tuple[int, int]:
+        return self.to_plant_r, self.from_plant_w
+
+    def after_start(self) -> None:
+        os.close(self.to_plant_r)
+        os.close(self.from_plant_w)
+
+    def poll(self, timeout_s: float) -> str | None:
+        ready, _, _ = select.select([self._reader], [], [], timeout_s)
+        if not ready:
+            return None
+        line = self._reader.readline()
+        return line.strip() if line else None
+
+    def resume(self) -> None:
+        try:
+            self._writer.write("resume\n")
+            self._writer.flush()
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        for stream in (self._reader, self._writer):
+            try:
+                stream.close()
+            except OSError:
+                pass
+
+
 def run_processes(
     scenario: Scenario,
     *,
@@ -138,15 +203,18 @@ def run_processes(
     trace: str | Path | None = None,
     dut_cmd: str | None = None,
     dut_external: bool = False,
-    start_timeout_s: float = 30.0,
+    start_timeout_s: float = 3.0,
     kill: str | None = None,
+    actuation: str = "pedal",
 ) -> RunResult:
     if dut_external and not dut_cmd and private_bus(bus_config):
         raise HilError(
             "an ECU already on the bus needs a bus it can share: give -i socketcan -c vcan0, "
-            "or start `hil bus` and pass -c ws://127.0.0.1:54701/ (or use --dut-cmd)"
+            "or start `hil bus` and pass -i remote -c ws://127.0.0.1:54701/ (or use --dut-cmd)"
         )
     to_kill = parse_kill(kill)
+    if to_kill is not None and to_kill[0] == DUT and dut_external and not dut_cmd:
+        raise HilError("--kill ecu/dut needs a DUT the runner started (--dut-cmd)")
     with ExitStack() as stack:
         config = stack.enter_context(default_bus_session(bus_config))
         workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="aeb-hil-run-")))
@@ -154,45 +222,61 @@ def run_processes(
         # the run's V2X key is configuration of the gateway (plant) and the ECU, never code
         procs = Processes({**session_env(config), KEY_ENV: run_key().hex()})
         stack.callback(procs.stop_all)
-        recorder = None
-        if trace is not None:
-            from aeb_hil.hil_runner.trace import TraceRecorder
-
-            rec_bus = stack.enter_context(open_bus(config))
-            recorder = stack.enter_context(TraceRecorder(rec_bus, trace, threaded=True))
-        bus_args = _bus_args(config)
         mode = scenario.mode
+        recorder = None
+        trace_path = Path(trace) if trace is not None else None
+        if trace_path is not None and mode != "lockstep":
+            rec_bus = stack.enter_context(open_bus(config))
+            recorder = stack.enter_context(TraceRecorder(rec_bus, trace_path, threaded=True))
+        bus_args = _bus_args(config)
         if dut_external:
             if dut_cmd:
-                procs.start("DUT", shlex.split(dut_cmd), workdir / "dut.log")
+                procs.start(DUT, shlex.split(dut_cmd), workdir / "dut.log")
         else:
             ecu_argv = [*_node_command(ECU_MODULE), "--system", scenario.system, "--mode", mode]
-            procs.start("ECU", [*ecu_argv, *bus_args], workdir / "ecu.log")
+            ecu_argv += ["--actuation", actuation]
+            procs.start(DUT, [*ecu_argv, *bus_args], workdir / "dut.log")
+        plant_config = replace(scenario.plant_config(), run_id=secrets.randbelow(RUN_ID_MAX) + 1)
         truth_path = workdir / "truth.npz"
+        plant_argv = [
+            *_node_command(PLANT_MODULE),
+            "--mode",
+            mode,
+            "--config",
+            json.dumps(plant_config.to_dict()),
+            "--truth",
+            str(truth_path),
+            "--start-timeout",
+            str(start_timeout_s),
+            *bus_args,
+        ]
+        if trace_path is not None and mode == "lockstep":
+            plant_argv += ["--trace", str(trace_path)]
+        pipe = None
+        if to_kill is not None:
+            pipe = _ControlPipe()
+            stack.callback(pipe.close)
+            fds = pipe.child_fds
+            plant_argv += ["--pause-at", f"{to_kill[1]:g}", "--control-fds", f"{fds[0]},{fds[1]}"]
         plant = procs.start(
-            "plant",
-            [
-                *_node_command(PLANT_MODULE),
-                "--mode",
-                mode,
-                "--config",
-                json.dumps(scenario.plant_config().to_dict()),
-                "--truth",
-                str(truth_path),
-                "--start-timeout",
-                str(start_timeout_s),
-                *bus_args,
-            ],
-            workdir / "plant.log",
+            "plant", plant_argv, workdir / "plant.log", pass_fds=pipe.child_fds if pipe else ()
         )
-        _watch(scenario, procs, plant, workdir, start_timeout_s, to_kill)
+        if pipe is not None:
+            pipe.after_start()
+        watch = _watch(scenario, procs, plant, workdir, start_timeout_s, to_kill, pipe)
         procs.stop_all()
-        truth = load_truth(truth_path)
-        count = None
+        truth = _truth(truth_path, plant_config, watch)
+        faults = _runner_faults(watch, truth, workdir, dut_cmd, dut_external)
+        invalid: list[str] = []
+        count = truth.get("trace_frames")
         if recorder is not None:
             recorder.drain()
+            recorder.close()
             count = recorder.count
-    return RunResult(result_record(scenario, truth), truth, count)
+            invalid += _trace_loss(trace_path)
+    record = result_record(scenario, truth, dut_faults=faults, invalid_reasons=invalid)
+    record["bus"] = f"{config.get('interface')} {config.get('channel')}"
+    return RunResult(record, truth, None if count is None else int(count))
 
 
 def _watch(
@@ -202,37 +286,87 @@ def _watch(
     workdir: Path,
     start_timeout_s: float,
     to_kill: tuple[str, float] | None,
-) -> None:
-    """Wait for the plant to finish; a dead node or a run over time is a HilError."""
-    plant_started = time.monotonic()
-    deadline = plant_started + start_timeout_s + RUN_TIME_FACTOR * scenario.max_duration_s
-    killed_at: float | None = None
-
-    def detail(log: Path) -> str:
-        text = tail(log)
-        text = f": {text}" if text else ""
-        if killed_at is not None:
-            text += f" (killed by --kill; detected {time.monotonic() - killed_at:.3f} s later)"
-        return text
-
+    pipe: _ControlPipe | None,
+) -> _Watch:
+    """Wait for the plant to finish; stop it when the DUT's process has exited."""
+    started = time.monotonic()
+    deadline = started + start_timeout_s + RUN_TIME_FACTOR * scenario.max_duration_s + 10.0
+    watch = _Watch()
+    dut = procs.procs.get(DUT)
     while plant.poll() is None:
-        if to_kill is not None and time.monotonic() - plant_started >= to_kill[1]:
+        line = pipe.poll(PROCESS_POLL_S) if pipe is not None else None
+        if line is None and pipe is None:
+            time.sleep(PROCESS_POLL_S)
+        if line and line.startswith("pause") and to_kill is not None:
             victim = procs.procs.get(to_kill[0])
             if victim is None:
                 raise HilError(f"--kill: no {to_kill[0]} process in this run")
             signal_group(victim, 9)
-            killed_at = time.monotonic()
-            to_kill = None
-        dead = procs.dead()
-        if dead is not None and dead[0] != "plant":
-            name, code = dead
-            log = workdir / ("dut.log" if name == "DUT" else "ecu.log")
-            raise HilError(f"{name} process exited with status {code} during the run{detail(log)}")
+            victim.wait()
+            watch.killed.append(to_kill[0])
+            assert pipe is not None
+            pipe.resume()
+        if dut is not None and watch.dut_exit is None and dut.poll() is not None:
+            watch.dut_exit = (int(dut.returncode), time.monotonic() - started)
+            signal_group(plant, 15)  # the run cannot go on without its DUT: stop at once
+            watch.stopped_plant = True
+            deadline = min(deadline, time.monotonic() + PLANT_STOP_S)
         if time.monotonic() > deadline:
             raise HilError("run timed out: the plant did not finish")
-        time.sleep(PROCESS_POLL_S)
-    if plant.returncode != 0:
+    if plant.returncode != 0 and not (watch.dut_exit is not None and watch.stopped_plant):
+        text = tail(workdir / "plant.log")
+        killed = " (killed by --kill)" if "plant" in watch.killed else ""
         raise HilError(
-            f"plant process exited with status {plant.returncode} during the run"
-            f"{detail(workdir / 'plant.log')}"
+            f"plant process exited with status {plant.returncode} during the run{killed}"
+            + (f": {text}" if text else "")
         )
+    if dut is not None and watch.dut_exit is None and dut.poll() is not None:
+        watch.dut_exit = (int(dut.returncode), time.monotonic() - started)
+    return watch
+
+
+def _truth(path: Path, config: PlantConfig, watch: _Watch) -> dict[str, Any]:
+    """The plant's ground truth; a plant stopped before it wrote any (its DUT exited while it
+    was still starting) leaves the run at its start: the initial state, nothing happened."""
+    if path.exists() or not watch.stopped_plant:
+        return load_truth(path)
+    plant = PlantNode(None, Codec(), config)
+    plant.abort("aborted")
+    return plant.truth()
+
+
+def _runner_faults(
+    watch: _Watch,
+    truth: Mapping[str, Any],
+    workdir: Path,
+    dut_cmd: str | None,
+    dut_external: bool,
+) -> list[dict[str, Any]]:
+    """The DUT faults only the runner can see: its process exited during the run."""
+    if watch.dut_exit is None:
+        return []
+    status, _ = watch.dut_exit
+    t = truth.get("t_s")
+    end_s = float(t[-1]) if t is not None and len(t) else 0.0
+    why = " (killed by --kill)" if DUT in watch.killed else ""
+    text = tail(workdir / "dut.log")
+    who = f"DUT process ({dut_cmd})" if dut_external and dut_cmd else "ECU process"
+    detail = f"{who} exited with status {status}{why}" + (f": {text}" if text else "")
+    return [{"t_s": round(end_s, 6), "kind": "exited", "count": 1, "detail": detail}]
+
+
+def _trace_loss(path: Path | None) -> list[str]:
+    """Gaps in the alive counters of the bench's own frames in a realtime trace: lost frames."""
+    if path is None:
+        return []
+    from aeb_hil.hil_runner.trace import read_trace
+
+    codec = Codec()
+    bench_ids = {codec.frame_id(name) for name, _ in plant_schedule(codec)}
+    for msg in read_trace(path):
+        if msg.arbitration_id in bench_ids and not msg.is_extended_id:
+            codec.decode(msg)
+    gaps = codec.rx_counter_gaps + codec.rx_rejected["wrong-sequence"]
+    if gaps:
+        return [f"the trace lost frames: {gaps} gaps in the alive counters of the bench's frames"]
+    return []

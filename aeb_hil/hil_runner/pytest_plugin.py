@@ -4,7 +4,7 @@ In your own CI, with your firmware started by the runner::
 
     def test_blind_intersection(run_scenario):
         result = run_scenario(system="radar", field="open", ego_kph=30, target_kph=30)
-        assert not result["collision"]
+        assert result["verdict"] == "PASS", result["verdict_reason"]
         assert result["brake_start_distance_m"] > 5
 
     $ pytest --hil-dut-cmd "./build/aeb_fw vcan0" --hil-mode realtime -i socketcan -c vcan0
@@ -44,7 +44,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     group.addoption("--hil-interface", default=None, help="python-can interface (e.g. socketcan)")
     group.addoption("--hil-channel", default=None, help="python-can channel (e.g. vcan0)")
     group.addoption(
-        "--hil-start-timeout", type=float, default=30.0, help="s to wait for the ECU to answer"
+        "--hil-start-timeout",
+        type=float,
+        default=3.0,
+        help="s the plant waits for the DUT's first answer (default 3; slower: FAIL)",
     )
 
 
@@ -112,7 +115,8 @@ def run_scenario(
 ) -> Callable[..., dict[str, Any]]:
     """``run_scenario(system=..., field=..., ego_kph=..., target_kph=..., mu=..., ...)`` runs one
     closed-loop scenario (keys of :class:`hil_runner.scenario.Scenario`) and returns the result
-    JSON as a dict (collision, impact_speed_kph, min_gap_m, brake_start_distance_m, ...)."""
+    JSON as a dict: ``verdict`` (PASS / FAIL / INVALID), ``verdict_reason``, ``dut_faults``,
+    collision, impact_speed_kph, min_gap_m, brake_start_distance_m, ... (docs/dut-contract.md)."""
     mode = request.config.getoption("--hil-mode")
 
     def _run(**kwargs: Any) -> dict[str, Any]:

@@ -42,6 +42,8 @@ RUN_VERDICT_KEYS = ("collision", "impact_speed_kph", "min_gap_m", "aeb_activated
 
 # (key, label, format) of the verdict table of one run, in display order
 RUN_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("verdict", "verdict", ""),
+    ("verdict_reason", "reason", ""),
     ("system", "system", ""),
     ("field", "field", ""),
     ("mu", "road friction μ", "g"),
@@ -131,7 +133,15 @@ def table(headers: Sequence[str], rows: Sequence[Sequence[tuple[str, bool]]]) ->
 
 def verdict_html(record: Mapping[str, Any]) -> str:
     text = verdict_text(record)
-    cls = "error" if "error" in record else ("collision" if record.get("collision") else "avoided")
+    verdict = record.get("verdict")
+    if "error" in record:
+        cls = "error"
+    elif verdict == "INVALID":
+        cls = "error"
+    elif verdict == "FAIL" or (verdict is None and record.get("collision")):
+        cls = "collision"
+    else:
+        cls = "avoided"
     return f'<span class="{cls}">{esc(text)}</span>'
 
 

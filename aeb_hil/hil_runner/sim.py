@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import secrets
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +28,7 @@ from aeb_hil.dbc.secoc import load_key
 from aeb_hil.ecu_emulator.logic.ecu import EcuParams
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 from aeb_hil.hil_runner.scenario import Scenario
-from aeb_hil.hil_runner.verdict import judge
+from aeb_hil.hil_runner.verdict import judge, outcome
 from aeb_hil.plant.node import PlantNode
 
 RECORD_META_KEYS = (
@@ -49,8 +49,31 @@ class RunResult:
     trace_frames: int | None = None
 
 
-def result_record(scenario: Scenario, truth: Mapping[str, Any]) -> dict[str, Any]:
+def result_record(
+    scenario: Scenario,
+    truth: Mapping[str, Any],
+    *,
+    dut_faults: Sequence[Mapping[str, Any]] = (),
+    invalid_reasons: Sequence[str] = (),
+) -> dict[str, Any]:
+    """The result JSON of a run: the scenario, what happened, and PASS / FAIL / INVALID.
+
+    ``dut_faults`` and ``invalid_reasons`` add what the runner saw to what the plant saw (a DUT
+    process that exited, a trace that lost frames).
+    """
     verdict = judge(truth)
+    faults = sorted(
+        [*truth.get("dut_faults", ()), *dut_faults], key=lambda f: float(f.get("t_s", 0.0))
+    )
+    invalid = [*truth.get("invalid_reasons", ()), *invalid_reasons]
+    result, reason = outcome(
+        bool(verdict["collision"]),
+        faults,
+        invalid,
+        activated=bool(verdict["aeb_activated"]),
+        nuisance=scenario.variant != "collision",
+        impact_speed_kph=float(verdict["impact_speed_kph"]),
+    )
     record: dict[str, Any] = {
         "system": scenario.system,
         "field": scenario.field,
@@ -62,9 +85,17 @@ def result_record(scenario: Scenario, truth: Mapping[str, Any]) -> dict[str, Any
         "loss": scenario.loss,
         "seed": scenario.seed,
         "mode": scenario.mode,
+        "verdict": result,
+        "verdict_reason": reason,
+        "passed": result == "PASS",
+        "valid": result != "INVALID",
+        "dut_faults": [dict(f) for f in faults],
+        "invalid_reasons": invalid,
         **verdict,
         "end_reason": str(truth.get("end_reason", "")),
     }
+    if truth.get("realtime"):
+        record["realtime"] = truth["realtime"]
     if scenario.variant != "collision":
         record["variant"] = scenario.variant
     if scenario.label:
@@ -82,8 +113,9 @@ def run(
     trace: str | Path | None = None,
     dut_cmd: str | None = None,
     dut_external: bool = False,
-    start_timeout_s: float = 30.0,
+    start_timeout_s: float = 3.0,
     kill: str | None = None,
+    actuation: str = "pedal",
 ) -> RunResult:
     """Run ``scenario`` in its mode and return the verdict (the Python API the CLI uses).
 
@@ -91,13 +123,16 @@ def run(
     the plant started; the run then ends with a :class:`HilError` naming the dead process.
 
     ``start_timeout_s``: how long the plant waits for the ECU (or DUT) to answer on the bus.
+
+    ``actuation``: how our ECU emulator brakes, ``pedal`` (the paper's PI controller commands
+    the pedal) or ``decel`` (a deceleration request the ESC tracks); a DUT chooses its own.
     """
     if scenario.mode == "inprocess":
         if dut_external:
             raise HilError("--dut external needs --mode lockstep or realtime (separate processes)")
         if kill:
             raise HilError("--kill needs --mode lockstep or realtime (separate processes)")
-        return run_inprocess(scenario, trace=trace)
+        return run_inprocess(scenario, trace=trace, actuation=actuation)
     from aeb_hil.hil_runner.processes import run_processes
 
     return run_processes(
@@ -108,6 +143,7 @@ def run(
         dut_external=dut_external,
         start_timeout_s=start_timeout_s,
         kill=kill,
+        actuation=actuation,
     )
 
 
@@ -117,6 +153,7 @@ def run_inprocess(
     trace: str | Path | None = None,
     ecu_params: EcuParams | None = None,
     plant_overrides: Mapping[str, Any] | None = None,
+    actuation: str = "pedal",
 ) -> RunResult:
     """Plant and ECU in this process, stepped on simulated time.
 
@@ -129,7 +166,7 @@ def run_inprocess(
         ecu_bus = stack.enter_context(InProcessBus(channel))
         recorder = None
         if trace is not None:
-            from aeb_hil.hil_runner.trace import TraceRecorder
+            from aeb_hil.bus.recorder import TraceRecorder
 
             rec_bus = stack.enter_context(InProcessBus(channel))
             recorder = stack.enter_context(TraceRecorder(rec_bus, trace))
@@ -139,7 +176,7 @@ def run_inprocess(
             config = dataclasses.replace(config, **plant_overrides)
         plant = PlantNode(plant_bus, Codec(), config)
         params = ecu_params if ecu_params is not None else make_params(scenario.system)
-        ecu = EcuNode(ecu_bus, Codec(), params, v2x_key=key)
+        ecu = EcuNode(ecu_bus, Codec(), params, v2x_key=key, actuation=actuation)
         run_stepped(
             plant.schedule, plant, InProcessExchange(ecu, ecu_bus, plant_bus, plant.receive)
         )
@@ -149,7 +186,9 @@ def run_inprocess(
         if recorder is not None:
             recorder.drain()
             count = recorder.count
-    return RunResult(result_record(scenario, truth), truth, count)
+    record = result_record(scenario, truth)
+    record["bus"] = "in-process"
+    return RunResult(record, truth, count)
 
 
 def run_key() -> bytes:

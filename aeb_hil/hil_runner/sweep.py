@@ -216,6 +216,7 @@ def summarise(runs: Iterable[dict[str, Any]], grid: str) -> dict[str, Any]:
     for (system, fld, mu, mu_map), rs in groups.items():
         errors = sum(1 for r in rs if "error" in r)
         avoided = sum(1 for r in rs if "error" not in r and not r["collision"])
+        verdicts = [r.get("verdict") for r in rs if "error" not in r]
         entry = {
             "system": system,
             "field": fld,
@@ -226,6 +227,9 @@ def summarise(runs: Iterable[dict[str, Any]], grid: str) -> dict[str, Any]:
             "collisions": len(rs) - avoided - errors,
             "errors": errors,
             "activations": sum(1 for r in rs if r.get("aeb_activated")),
+            "passed": verdicts.count("PASS"),
+            "failed": verdicts.count("FAIL"),
+            "invalid": verdicts.count("INVALID"),
         }
         if grid == "ncap-cccscp":
             entry["score"] = avoided / len(rs) if rs else 0.0

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import signal
 import sys
 import threading
@@ -29,6 +28,14 @@ import numpy as np
 
 from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
 from aeb_hil.bus.errors import HilError
+from aeb_hil.bus.recorder import (
+    LOG_CHANNEL,
+    RECV_POLL_S,
+    TRACE_SUFFIXES,
+    TraceRecorder,
+    _suffix,
+    trace_writer,
+)
 from aeb_hil.dbc.codec import (
     BITRATE_BPS,
     COUNTER_MODULO,
@@ -40,171 +47,42 @@ from aeb_hil.dbc.codec import (
 )
 from aeb_hil.hil_runner.busload import MAX_CLASSIC_DLC, frame_bits_worst_case
 
-TRACE_SUFFIXES = (".log", ".asc", ".blf")
-LOG_CHANNEL = "can0"  # channel name written to .log lines of frames that carry none (remote bus)
-RECV_POLL_S = 0.1  # longest blocking receive of the recording loop (signals are seen this fast)
-DRAIN_QUIET_S = 0.2  # threaded drain: the bus counts as quiet after this long without a frame
-DRAIN_TIMEOUT_S = 5.0
+__all__ = [
+    "ASC_END",
+    "LOG_CHANNEL",
+    "PERIOD_TOLERANCE",
+    "RADAR_VALID_SIGNAL",
+    "REACTION_ACTIVE_SIGNAL",
+    "REACTION_INPUT_PREFIXES",
+    "REACTION_OUTPUT",
+    "TRACE_SUFFIXES",
+    "EcuStats",
+    "MessageStats",
+    "Reaction",
+    "TraceRecorder",
+    "TraceStats",
+    "cmd_decode",
+    "cmd_record",
+    "cmd_stats",
+    "decode_line",
+    "decode_lines",
+    "format_stats",
+    "read_trace",
+    "register",
+    "stats_codec",
+    "stats_json",
+    "trace_stats",
+    "trace_writer",
+]
+
 ASC_END = b"End TriggerBlock"
+SILENT_PERIODS = 3  # a sender quiet for longer than this many cycles has gone silent
 PERIOD_TOLERANCE = 0.05  # a period "within tolerance" is within 5 % of the DBC cycle time
 # the ECU's reaction: inputs that can trigger it (message-name prefixes) and its output
 REACTION_INPUT_PREFIXES = ("Radar", "V2X_Remote")
 RADAR_VALID_SIGNAL = "ObjValid"  # a radar object frame with ObjValid=0 reports nothing
 REACTION_OUTPUT = "AEB_BrakeRequest"
 REACTION_ACTIVE_SIGNAL = "BrakeRequestActive"
-
-
-# --- writing ---------------------------------------------------------------------------------
-def _suffix(path: Path) -> str:
-    suffix = path.suffix.lower()
-    if suffix not in TRACE_SUFFIXES:
-        shown = f"'{path.suffix}'" if path.suffix else "no suffix"
-        raise HilError(f"{path}: unknown trace format {shown} (use {', '.join(TRACE_SUFFIXES)})")
-    return suffix
-
-
-def trace_writer(path: str | Path) -> can.Listener:
-    """python-can's writer for the suffix of ``path`` (``HilError`` for any other suffix)."""
-    path = Path(path)
-    suffix = _suffix(path)
-    try:
-        if suffix == ".log":
-            return can.CanutilsLogWriter(path, channel=LOG_CHANNEL)
-        if suffix == ".asc":
-            return can.ASCWriter(path)
-        return can.BLFWriter(path)
-    except OSError as exc:
-        raise HilError(f"{path}: cannot write: {exc.strerror or exc}") from None
-
-
-_IFNAME = re.compile(r"^[A-Za-z][A-Za-z0-9_.-]{0,14}$")  # Linux interface names (IFNAMSIZ)
-
-
-def _writable_channel(channel: object) -> bool:
-    """Keep interface names (vcan0, can1) and small channel numbers; a virtual bus's uuid
-    channel or a ws:// URL would give candump/BLF files a meaningless or invalid channel."""
-    if channel is None:
-        return True
-    if isinstance(channel, int):
-        return 0 <= channel <= 65535
-    if isinstance(channel, str) and _IFNAME.match(channel):
-        from can.util import channel2int
-
-        number = channel2int(channel)
-        return number is None or number <= 65535
-    return False
-
-
-class TraceRecorder(can.Listener):
-    """Write every frame that ``bus`` receives to ``path``; ``count`` frames so far.
-
-    ``bus`` should be a bus of the recorder's own (another ``virtual`` bus on the run's channel,
-    or ``open_bus(config)``): it reads everything that bus receives.
-
-    - ``threaded=False``: nothing runs in the background; call :meth:`poll` or :meth:`drain`
-      (e.g. once per step, or at the end: the bus queues what arrives meanwhile).
-    - ``threaded=True``: a ``can.Notifier`` thread writes as frames arrive; :meth:`drain` waits
-      until the bus has been quiet for ``DRAIN_QUIET_S``.
-
-    ``bus=None`` makes a plain listener for a notifier of your own. Leaving the context drains
-    and closes the file (a writer error in the notifier thread is raised there).
-    """
-
-    def __init__(self, bus: can.BusABC | None, path: str | Path, *, threaded: bool = False) -> None:
-        self.path = Path(path)
-        self.bus = bus
-        self.count = 0
-        self._writer = trace_writer(self.path)
-        self._last_frame_s = time.monotonic()
-        self._lock = threading.Lock()
-        self._closed = False
-        self._closing = False
-        self._notifier: can.Notifier | None = None
-        if threaded:
-            if bus is None:
-                raise ValueError("threaded=True needs a bus")
-            self._notifier = can.Notifier(bus, [self], timeout=RECV_POLL_S)
-
-    def on_message_received(self, msg: can.Message) -> None:
-        with self._lock:
-            if self._closed:
-                return
-            if not _writable_channel(msg.channel):
-                msg = can.Message(
-                    timestamp=msg.timestamp,
-                    arbitration_id=msg.arbitration_id,
-                    is_extended_id=msg.is_extended_id,
-                    is_remote_frame=msg.is_remote_frame,
-                    is_error_frame=msg.is_error_frame,
-                    dlc=msg.dlc,
-                    data=msg.data,
-                    is_rx=msg.is_rx,
-                )
-            self._writer.on_message_received(msg)
-            self.count += 1
-            self._last_frame_s = time.monotonic()
-
-    def poll(self, timeout_s: float = 0.0) -> bool:
-        """Receive and record one frame (waiting up to ``timeout_s``); False if none came."""
-        if self.bus is None or self._notifier is not None:
-            raise RuntimeError("poll() is for a recorder with a bus and threaded=False")
-        msg = self.bus.recv(timeout=timeout_s)
-        if msg is None:
-            return False
-        self.on_message_received(msg)
-        return True
-
-    def drain(self, limit: int | None = None) -> int:
-        """Record what has arrived; returns the number of frames recorded by this call.
-
-        Without a thread: everything the bus has queued (up to ``limit`` frames). With one: wait
-        until no frame has come for ``DRAIN_QUIET_S`` (at most ``DRAIN_TIMEOUT_S``).
-        """
-        before = self.count
-        if self._notifier is not None:
-            deadline = time.monotonic() + DRAIN_TIMEOUT_S
-            while time.monotonic() < deadline:
-                self._raise_notifier_error()
-                if time.monotonic() - self._last_frame_s >= DRAIN_QUIET_S:
-                    break
-                time.sleep(DRAIN_QUIET_S / 4)
-        elif self.bus is not None:
-            while limit is None or self.count - before < limit:
-                if not self.poll(0.0):
-                    break
-        return self.count - before
-
-    def _raise_notifier_error(self) -> None:
-        if self._notifier is not None and self._notifier.exception is not None:
-            raise HilError(f"{self.path}: recording failed: {self._notifier.exception}")
-
-    def close(self, *, drain: bool = True) -> None:
-        """Stop recording and close the file; first record what has arrived (``drain``)."""
-        if self._closing:
-            return
-        self._closing = True
-        try:
-            if self._notifier is not None:
-                if drain:
-                    self.drain()
-                self._notifier.stop()  # calls our stop(): a no-op while closing
-                self._raise_notifier_error()
-            elif self.bus is not None and drain:
-                self.drain()
-        finally:
-            with self._lock:
-                self._closed = True
-                self._writer.stop()
-
-    def stop(self) -> None:
-        """``can.Listener`` API (a notifier of your own calls it on ``notifier.stop()``)."""
-        self.close(drain=False)
-
-    def __enter__(self) -> TraceRecorder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -324,6 +202,9 @@ class MessageStats:
     period_p99_s: float | None = None
     period_max_s: float | None = None
     within_tolerance: float | None = None  # share of intervals within PERIOD_TOLERANCE of cycle
+    silences: int = 0  # gaps longer than SILENT_PERIODS cycles, a silence at the end included
+    longest_silence_s: float | None = None
+    silent_at_end_s: float | None = None  # the sender stopped this long before the trace ended
     timestamps: list[float] = field(default_factory=list, repr=False)
 
 
@@ -444,7 +325,7 @@ def trace_stats(
         if frame.signals:  # E2E-valid and in range
             reactions.feed(frame, msg.timestamp)
     for stats in by_id.values():
-        _periods(stats, tolerance)
+        _periods(stats, tolerance, last)
     duration = (last - first) if first is not None and last is not None else 0.0
     load = bits / duration / bitrate_bps if duration > 0 else None
     ordered = tuple(sorted(by_id.values(), key=lambda s: (s.frame_id, s.name)))
@@ -459,9 +340,23 @@ def _percentile(values: np.ndarray | list[float], q: float) -> float | None:
     return float(np.percentile(array, q)) if array.size else None
 
 
-def _periods(stats: MessageStats, tolerance: float) -> None:
-    """Fill in the period figures of ``stats`` from its timestamps."""
+def _periods(stats: MessageStats, tolerance: float, end_s: float | None = None) -> None:
+    """Fill in the period figures of ``stats`` from its timestamps; a sender silent for more
+    than :data:`SILENT_PERIODS` cycles (between frames or up to ``end_s``) is a silence."""
     intervals = np.diff(np.asarray(stats.timestamps))
+    cycle = stats.cycle_time_s
+    # trace files stamp in float seconds (candump -L: microseconds): 1 us of slack
+    limit = SILENT_PERIODS * cycle + 1e-6 if cycle is not None else None
+    if limit is not None and stats.timestamps and end_s is not None:
+        tail = end_s - stats.timestamps[-1]
+        if tail > limit:
+            stats.silent_at_end_s = tail
+    if limit is not None:
+        gaps = [float(x) for x in intervals if x > limit]
+        if stats.silent_at_end_s is not None:
+            gaps.append(stats.silent_at_end_s)
+        stats.silences = len(gaps)
+        stats.longest_silence_s = max(gaps) if gaps else None
     if not intervals.size:
         return
     stats.mean_period_s = float(intervals.mean())
@@ -565,16 +460,27 @@ def format_stats(stats: TraceStats) -> str:
     head = (
         f"{'message':<24} {'count':>7} {'cycle ms':>9} {'period ms':>10} "
         f"{'jit p50 ms':>10} {'jit p99 ms':>10} {'per p99 ms':>10} {'on time':>7} "
-        f"{'gaps':>5} {'crc err':>7} {'e2e err':>7}"
+        f"{'silent':>6} {'gaps':>5} {'crc err':>7} {'e2e err':>7}"
     )
     lines = [head]
     for m in stats.messages:
         lines.append(
             f"{m.name:<24} {m.count:>7} {_ms(m.cycle_time_s):>9} {_ms(m.mean_period_s):>10} "
             f"{_ms(m.jitter_p50_s):>10} {_ms(m.jitter_p99_s):>10} {_ms(m.period_p99_s):>10} "
-            f"{_share(m.within_tolerance):>7} {m.counter_gaps:>5} "
+            f"{_share(m.within_tolerance):>7} {m.silences:>6} {m.counter_gaps:>5} "
             f"{m.checksum_errors:>7} {m.other_e2e_errors:>7}"
         )
+    for m in stats.messages:
+        if m.silences and m.longest_silence_s is not None:
+            end = (
+                f", stopped {m.silent_at_end_s:.3f} s before the trace ended"
+                if m.silent_at_end_s is not None
+                else ""
+            )
+            lines.append(
+                f"silent: {m.name} quiet for more than {SILENT_PERIODS} cycles {m.silences} "
+                f"time(s), longest {m.longest_silence_s:.3f} s{end}"
+            )
     load = "-" if stats.bus_load is None else f"{stats.bus_load * 100:.2f} %"
     lines.append(
         f"total: {stats.frames} frames in {stats.duration_s:.3f} s, bus load {load} at "

@@ -5,8 +5,12 @@ Definitions (docs/architecture.md, "Judging a run"):
 - impact_speed_kph: ego speed at the first overlap (0.0 when there was none: the Euro NCAP
   CCCscp pass criterion is an impact speed of 0);
 - min_gap_m: smallest distance between the two rectangles (0.0 on collision);
-- brake_start_distance_m: ego front to the conflict point (crossing of the two paths) when the
-  ECU first requested braking (null if never);
+- aeb_activated: the brakes acted for the DUT: the master-cylinder pressure reached
+  :data:`ACTIVATION_PRESSURE_BAR` at or after the first step where the DUT's brake demand was
+  applied (a request flag that moved no brake is not an activation);
+- brake_start_distance_m: ego front to the conflict point (crossing of the two paths) at that
+  step (null if never); request_start_distance_m: the same where the DUT first set
+  ``BrakeRequestActive`` (what it asked for, not what happened);
 - stop_distance_m: ego front to the near edge of the target's swept path when the ego came to
   rest (positive = stopped short of it; null if it did not stop before reaching it);
 - peak_decel_mps2, peak_jerk_mps3: of the ego's longitudinal motion, jerk taken on the
@@ -17,7 +21,7 @@ Definitions (docs/architecture.md, "Judging a run"):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -27,6 +31,7 @@ from aeb_hil.plant.truth import STOP_SPEED_MPS
 from aeb_hil.units import mps_to_kph
 
 Array = npt.NDArray[np.float64]
+ACTIVATION_PRESSURE_BAR = 0.5  # the brake-light threshold of the ESC
 
 JERK_WINDOW_S = 0.010
 
@@ -73,6 +78,17 @@ def rectangle_gap(a: Array, b: Array) -> Array:
     return np.where(_overlap(a, b), 0.0, gap)
 
 
+def _activation_index(truth: Mapping[str, Any]) -> int | None:
+    """First sample where the DUT's applied demand had built brake pressure, else None."""
+    demand = np.asarray(truth.get("dut_brake_demand", truth["brake_pedal_cmd"]), dtype=float)
+    pressure = np.asarray(truth["master_pressure_bar"], dtype=float)
+    asked = np.flatnonzero(demand > 0.0)
+    if not asked.size:
+        return None
+    built = np.flatnonzero(pressure[asked[0] :] >= ACTIVATION_PRESSURE_BAR)
+    return int(asked[0] + built[0]) if built.size else None
+
+
 def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
     """The verdict of one run from ground-truth arrays (keys as written by the plant node)."""
     t = np.asarray(truth["t_s"], dtype=float)
@@ -98,9 +114,10 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
 
     front_to_conflict = np.asarray(truth["ego_front_to_conflict_m"], dtype=float)
     front_to_path = np.asarray(truth["ego_front_to_path_m"], dtype=float)
-    braking = np.asarray(truth["brake_request_active"], dtype=bool)
-    first_brake = np.flatnonzero(braking)
-    brake_start = float(front_to_conflict[first_brake[0]]) if first_brake.size else None
+    requested = np.flatnonzero(np.asarray(truth["brake_request_active"], dtype=bool))
+    request_start = float(front_to_conflict[requested[0]]) if requested.size else None
+    activated = _activation_index(truth)
+    brake_start = float(front_to_conflict[activated]) if activated is not None else None
 
     stop_distance = None
     stopped = np.flatnonzero(ego_speed <= STOP_SPEED_MPS)
@@ -124,10 +141,40 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
         "collision": bool(collision),
         "impact_speed_kph": impact_speed_kph,
         "min_gap_m": float(gap.min()) if gap.size else math.nan,
-        "aeb_activated": bool(first_brake.size),
+        "aeb_activated": activated is not None,
         "brake_start_distance_m": brake_start,
+        "request_start_distance_m": request_start,
         "stop_distance_m": stop_distance,
         "peak_decel_mps2": peak_decel,
         "peak_jerk_mps3": peak_jerk,
         "duration_s": float(t[-1]) if t.size else 0.0,
     }
+
+
+def outcome(
+    collision: bool,
+    dut_faults: Sequence[Mapping[str, Any]],
+    invalid_reasons: Sequence[str],
+    *,
+    activated: bool = False,
+    nuisance: bool = False,
+    impact_speed_kph: float = 0.0,
+) -> tuple[str, str]:
+    """PASS / FAIL / INVALID and the reason, worst first (docs/dut-contract.md):
+
+    - INVALID: the bench could not run the scenario as specified (its reasons);
+    - FAIL: a DUT fault, a collision, or an activation in a nuisance scenario;
+    - PASS: none of these.
+    """
+    if invalid_reasons:
+        return "INVALID", "; ".join(invalid_reasons)
+    if dut_faults:
+        first = dut_faults[0]
+        text = f"DUT fault {first['kind']} at {float(first['t_s']):.3f} s: {first['detail']}"
+        more = len(dut_faults) - 1
+        return "FAIL", text + (f" (+{more} more)" if more else "")
+    if collision:
+        return "FAIL", f"collision at {impact_speed_kph:.1f} km/h"
+    if nuisance and activated:
+        return "FAIL", "the AEB braked in a scenario where it must not"
+    return "PASS", "no collision, no DUT fault" + (", no activation" if nuisance else "")

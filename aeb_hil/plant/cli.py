@@ -2,13 +2,21 @@
 
 ``aeb-plant --config JSON [--truth run.npz] [--mode lockstep|realtime] [python-can bus args]``
 runs one scenario given as a :class:`~aeb_hil.plant.config.PlantConfig` (JSON, SI units); the
-V2X key comes from ``$AEB_HIL_V2X_KEY`` (never from the command line). The ground truth is
-written to ``--truth`` for the runner to judge.
+V2X key comes from ``$AEB_HIL_V2X_KEY`` (never from the command line). The ground truth, with
+the DUT's faults and the bench's own problems, is written to ``--truth`` for the runner to
+judge. A DUT that never answers, hangs or goes silent is not an error of the plant: the run
+ends, the fault is in the truth and the exit status is 0.
+
+Run control between the runner and the plant does not ride the DUT's bus: ``--pause-at S``
+with ``--control-fds R,W`` (a pipe pair the runner passes) makes the plant write ``pause S``
+when the simulated time reaches S seconds and, in lockstep, wait for ``resume`` (the runner's
+``--kill NODE@S`` uses it); SIGTERM stops the run at the next step or tick.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -19,18 +27,53 @@ from pathlib import Path
 import can
 import numpy as np
 
-from aeb_hil.bus.clock import NS_PER_MS, STEP_NS, MonotonicClock
+from aeb_hil.bus.clock import NS_PER_MS, NS_PER_S, STEP_NS, MonotonicClock, ns_to_s
 from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
-from aeb_hil.bus.engine import Pacer, drain, run_stepped
+from aeb_hil.bus.engine import Lateness, Pacer, drain, run_stepped
 from aeb_hil.bus.errors import USER_ERRORS, report_error
-from aeb_hil.bus.lockstep import DEFAULT_TICK_TIMEOUT_S, LockstepError, LockstepMaster
+from aeb_hil.bus.lockstep import (
+    DEFAULT_TICK_TIMEOUT_S,
+    LockstepError,
+    LockstepMaster,
+    LockstepStopped,
+)
+from aeb_hil.bus.recorder import TraceRecorder
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.secoc import load_key
 from aeb_hil.plant.config import PlantConfig
 from aeb_hil.plant.node import BRAKE_REQUEST, PlantNode
 
 MISS_BOUND_NS = 2 * NS_PER_MS  # a realtime step that starts later than this is a deadline miss
-ECU_WAIT_SLICE_S = 0.5
+ECU_WAIT_SLICE_S = 0.05
+DEFAULT_START_TIMEOUT_S = 3.0
+#: realtime validity (docs/dut-contract.md): a step later than one ECU period, or stepping
+#: slower than real time by more than this factor, and the run is INVALID
+REALTIME_LATE_BOUND_NS = 10 * NS_PER_MS
+REALTIME_SLOWDOWN_BOUND = 1.02
+SILENT_HINT = "does the DUT speak HIL_Tick? if not, use --mode realtime"
+
+
+class Control:
+    """The plant's end of the runner's control pipe: pause points in simulated time."""
+
+    def __init__(self, fds: str | None, pause_at_s: Sequence[float]) -> None:
+        self._in = self._out = None
+        if fds:
+            read_fd, write_fd = (int(x) for x in fds.split(","))
+            self._in = os.fdopen(read_fd, "r", encoding="ascii")
+            self._out = os.fdopen(write_fd, "w", encoding="ascii")
+        self._pending = sorted(round(s * NS_PER_S) for s in pause_at_s)
+
+    def at(self, now_ns: int, *, wait: bool) -> None:
+        """Tell the runner each pause point reached; wait for its ``resume`` if ``wait``."""
+        while self._pending and now_ns >= self._pending[0]:
+            point = self._pending.pop(0)
+            if self._out is None or self._in is None:
+                continue
+            self._out.write(f"pause {ns_to_s(point):.6f}\n")
+            self._out.flush()
+            if wait:
+                self._in.readline()  # "resume" (or EOF: the runner has gone; go on)
 
 
 def run_lockstep(
@@ -38,44 +81,115 @@ def run_lockstep(
     bus: can.BusABC,
     *,
     tick_timeout_s: float = DEFAULT_TICK_TIMEOUT_S,
-    start_timeout_s: float = 60.0,
+    start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
     stop: threading.Event | None = None,
+    control: Control | None = None,
+    recorder: TraceRecorder | None = None,
 ) -> None:
-    """The plant as master of simulated time: handshake, then one exchange per ECU period."""
-    master = LockstepMaster(bus, plant.codec, plant.receive, tick_timeout_s=tick_timeout_s)
-    master.handshake(start_timeout_s)
-    drain(bus, plant.receive, plant.now_ns)  # the duplicate answers of the handshake
-    run_stepped(plant.schedule, plant, master.exchange, stop)
+    """The plant as master of simulated time: handshake, then one exchange per ECU period.
+    A DUT that does not answer ends the run with its fault recorded, as does ``stop``."""
+    tap = None
+    if recorder is not None:
+
+        def tap(msg: can.Message, now_ns: int) -> None:
+            recorder.on_message_received(_stamped(msg, now_ns))
+
+        plant.tap = tap
+    master = LockstepMaster(
+        bus,
+        plant.codec,
+        plant.receive,
+        tick_timeout_s=tick_timeout_s,
+        run_id=plant.config.run_id,
+        stop=stop,
+        on_foreign=lambda text: plant.bench.add("foreign-lockstep", text),
+        tap=tap,
+    )
+    try:
+        master.handshake(start_timeout_s)
+    except LockstepError as exc:
+        plant.monitor.add_fault("silent-at-start", plant.now_ns, f"{exc}; {SILENT_HINT}")
+        plant.abort("dut-silent")
+        plant.send_run_status()
+        return
+    except LockstepStopped:
+        plant.abort("aborted")
+        plant.send_run_status()
+        return
+
+    def receive(msg: can.Message, now_ns: int) -> None:
+        if tap is not None:
+            tap(msg, now_ns)
+        plant.receive(msg, now_ns)
+
+    drain(bus, receive, plant.now_ns)  # the duplicate answers of the handshake
+
+    def exchange(k: int) -> None:
+        if control is not None:
+            control.at(k * STEP_NS, wait=True)
+        master.exchange(k)
+
+    try:
+        run_stepped(plant.schedule, plant, exchange, stop)
+    except LockstepError as exc:
+        plant.monitor.add_fault("hung", plant.now_ns, str(exc))
+        plant.abort("dut-hung")
+    except LockstepStopped:
+        plant.abort("aborted")
+    if stop is not None and stop.is_set() and plant.end_reason is None:
+        plant.abort("aborted")
+    plant.send_run_status()
 
 
 @dataclass
 class RealtimeStats:
-    """Step periods (s) and deadline misses of a realtime run."""
+    """Step periods (s), deadline misses and lateness of a realtime run."""
 
     periods_s: list[float] = field(default_factory=list)
     misses_over_2ms: int = 0
+    lateness: Lateness | None = None
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+
+    @property
+    def slowdown(self) -> float:
+        return self.wall_s / self.sim_s if self.sim_s > 0 else 1.0
+
+
+def _wait_for_ecu(
+    plant: PlantNode, bus: can.BusABC, clock: MonotonicClock, timeout_s: float
+) -> bool:
+    """Until the ECU's first AEB_BrakeRequest (it is alive); False after ``timeout_s``."""
+    brake_id = plant.codec.frame_id(BRAKE_REQUEST)
+    deadline = clock.now_ns() + round(timeout_s * NS_PER_S)
+    while clock.now_ns() <= deadline:
+        msg = bus.recv(timeout=ECU_WAIT_SLICE_S)
+        if msg is not None and msg.arbitration_id == brake_id and not msg.is_extended_id:
+            return True
+    return False
 
 
 def run_realtime(
     plant: PlantNode,
     bus: can.BusABC,
     *,
-    wait_for_ecu_s: float = 60.0,
+    wait_for_ecu_s: float = DEFAULT_START_TIMEOUT_S,
     stop: threading.Event | None = None,
+    control: Control | None = None,
 ) -> RealtimeStats:
     """Step at 1 kHz on the monotonic clock; frames are handled as they arrive."""
     clock = MonotonicClock()
-    brake_id = plant.codec.frame_id(BRAKE_REQUEST)
-    # the ECU is alive once it sends its periodic brake request
-    deadline = clock.now_ns() + round(wait_for_ecu_s * 1e9)
-    while True:
-        msg = bus.recv(timeout=ECU_WAIT_SLICE_S)
-        if msg is not None and msg.arbitration_id == brake_id:
-            break
-        if clock.now_ns() > deadline:
-            raise LockstepError(f"no AEB_BrakeRequest from any ECU within {wait_for_ecu_s:g} s")
-    plant.codec.reset_rx()
     stats = RealtimeStats()
+    if not _wait_for_ecu(plant, bus, clock, wait_for_ecu_s):
+        plant.monitor.add_fault(
+            "silent-at-start",
+            0,
+            f"no AEB_BrakeRequest within {wait_for_ecu_s:g} s of the plant's start",
+        )
+        plant.abort("dut-silent")
+        plant.send_run_status()
+        return stats
+    plant.codec.reset_rx()
     pacer = Pacer(clock, STEP_NS, late_bound_ns=MISS_BOUND_NS)
     schedule = plant.schedule
     plant.publish(plant.k, schedule.frames_due(plant.k))
@@ -88,8 +202,60 @@ def run_realtime(
         last = now
         plant.advance()
         plant.publish(plant.k, schedule.frames_due(plant.k))
+        if control is not None:
+            control.at(plant.now_ns, wait=False)
+    if not plant.finished:
+        plant.abort("aborted")
     stats.misses_over_2ms = pacer.lateness.over_bound
+    stats.lateness = pacer.lateness
+    stats.wall_s = (clock.now_ns() - pacer.origin_ns) / 1e9
+    stats.sim_s = plant.now_s
+    _judge_realtime(plant, stats)
+    plant.send_run_status()
     return stats
+
+
+def _judge_realtime(plant: PlantNode, stats: RealtimeStats) -> None:
+    """The bench could not keep real time: the run is INVALID, and by how much."""
+    late = stats.lateness
+    if late is None or not late.samples_ns:
+        return
+    worst = max(late.samples_ns)
+    over = sum(1 for x in late.samples_ns if x > REALTIME_LATE_BOUND_NS)
+    plant.realtime = {
+        "steps": len(late.samples_ns),
+        "late_p50_ms": float(np.percentile(late.samples_ns, 50)) / NS_PER_MS,
+        "late_p99_ms": float(np.percentile(late.samples_ns, 99)) / NS_PER_MS,
+        "late_max_ms": worst / NS_PER_MS,
+        "late_over_2ms": late.over_bound,
+        "slowdown": round(stats.slowdown, 4),
+    }
+    if over:
+        plant.bench.add(
+            "realtime-late",
+            f"realtime overrun: {over} of {len(late.samples_ns)} plant steps started more than "
+            f"{REALTIME_LATE_BOUND_NS // NS_PER_MS} ms late (worst {worst / NS_PER_MS:.1f} ms)",
+        )
+    if stats.slowdown > REALTIME_SLOWDOWN_BOUND:
+        plant.bench.add(
+            "realtime-slow",
+            f"the simulation ran {stats.slowdown:.2f}x slower than real time "
+            f"({stats.sim_s:.2f} s simulated in {stats.wall_s:.2f} s)",
+        )
+
+
+def _stamped(msg: can.Message, now_ns: int) -> can.Message:
+    """``msg`` with the simulated time as its timestamp (lockstep traces)."""
+    return can.Message(
+        timestamp=ns_to_s(now_ns),
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        dlc=msg.dlc,
+        data=msg.data,
+        is_rx=msg.is_rx,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,10 +265,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--config", default="{}", help="plant configuration as JSON (aeb_hil.plant.PlantConfig)"
     )
     parser.add_argument("--truth", type=Path, default=None, help="write ground truth (.npz)")
+    parser.add_argument(
+        "--trace", type=Path, default=None, help="lockstep: write the bus on simulated time"
+    )
     parser.add_argument("--tick-timeout", type=float, default=5.0, help="s per HIL_Tick answer")
     parser.add_argument(
-        "--start-timeout", type=float, default=30.0, help="s to wait for the ECU to answer"
+        "--start-timeout",
+        type=float,
+        default=DEFAULT_START_TIMEOUT_S,
+        help="s to wait for the ECU to answer (default %(default)g)",
     )
+    parser.add_argument(
+        "--pause-at", default="", help="comma-separated simulated seconds to pause at (runner)"
+    )
+    parser.add_argument("--control-fds", default=None, help="R,W: the runner's control pipe")
     parser.add_argument("--debug", action="store_true")
     add_bus_arguments(parser)
     return parser
@@ -125,30 +301,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         config = PlantConfig.from_json(args.config, load_key())
+        pause_at = [float(x) for x in args.pause_at.split(",") if x.strip()]
+        control = Control(args.control_fds, pause_at) if pause_at or args.control_fds else None
         plant = PlantNode(None, Codec(), config)
         with open_bus(bus_config_from_args(args)) as bus:
             plant.bus = bus
             if args.mode == "lockstep":
-                run_lockstep(
-                    plant,
-                    bus,
-                    tick_timeout_s=args.tick_timeout,
-                    start_timeout_s=args.start_timeout,
-                    stop=stop,
-                )
+                recorder = TraceRecorder(None, args.trace) if args.trace else None
+                try:
+                    run_lockstep(
+                        plant,
+                        bus,
+                        tick_timeout_s=args.tick_timeout,
+                        start_timeout_s=args.start_timeout,
+                        stop=stop,
+                        control=control,
+                        recorder=recorder,
+                    )
+                finally:
+                    if recorder is not None:
+                        recorder.close()
+                        plant.trace_frames = recorder.count
             else:
-                line = _period_line(
-                    run_realtime(plant, bus, wait_for_ecu_s=args.start_timeout, stop=stop)
+                stats = run_realtime(
+                    plant, bus, wait_for_ecu_s=args.start_timeout, stop=stop, control=control
                 )
+                line = _period_line(stats)
                 if line:
                     print(line, flush=True)
         if args.truth is not None:
             plant.save_truth(args.truth)
         print(f"plant: {plant.end_reason} after {plant.now_s:.3f} s simulated")
         return 0
-    except LockstepError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
     except USER_ERRORS as exc:
         return report_error(exc, args.debug)
 

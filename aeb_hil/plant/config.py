@@ -18,6 +18,7 @@ from aeb_hil.plant import vehicle
 from aeb_hil.plant.world import Field, ScenarioParams
 from aeb_hil.units import kph_to_mps
 
+RUN_ID_MAX = 0xFFFF  # HIL_Tick.RunId is 16 bits
 MU_MAX = 1.5  # DBC range of V2X_FrictionMap.MuPotential; no road has more
 DEFAULT_SPEED_MPS = kph_to_mps(60.0)
 
@@ -68,6 +69,7 @@ class PlantConfig:
     offset_s: float = 1.5  # ahead/behind: post-encroachment time
     gnss_outage_s: float | None = None  # GNSS (ego and V2V) silent from this time on
     radar_dropout: str | None = None  # this radar sends nothing
+    run_id: int = 0  # HIL_Tick.RunId of this run (lockstep): answers must carry it
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and 0.0 < self.mu <= MU_MAX):
@@ -93,6 +95,10 @@ class PlantConfig:
             raise ValueError(f"gnss_outage_s: {self.gnss_outage_s!r} must be >= 0")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: must be a non-negative integer, got {self.seed!r}")
+        if not (isinstance(self.run_id, int) and 0 <= self.run_id <= RUN_ID_MAX):
+            raise ValueError(
+                f"run_id: must be an integer in [0, {RUN_ID_MAX}], got {self.run_id!r}"
+            )
         self.world()  # speeds and geometry: validated by the world they make
 
     def world(self) -> ScenarioParams:

@@ -6,33 +6,45 @@ lockstep) or by the realtime loop of :mod:`aeb_hil.plant.cli`:
 - :meth:`PlantNode.publish` sends the periodic frames the schedule says are due at ``k``
   (signals from :mod:`aeb_hil.plant.frames`) and the V2X frames the 5G link delivers at ``k``
   (:mod:`aeb_hil.plant.v2x`), each authenticated;
-- :meth:`PlantNode.receive` stores the ECU's frames in the node's receiver (E2E, freshness);
+- :meth:`PlantNode.receive` stores the ECU's frames in the node's receiver (E2E, freshness)
+  and tells the monitors (:mod:`aeb_hil.plant.dut_monitor`) what they need: DUT faults, and
+  frames that show the bench is not running as specified (another sender of its frames);
 - :meth:`PlantNode.advance` applies the latest fresh brake command (a command older than
   ``command_timeout_cycles`` periods, or one failing its E2E check, is not used: the brake
-  falls back to the driver and the event is counted), integrates the driver, the ego, its
-  wheels and brakes (:mod:`aeb_hil.plant.vehicle`) and the target (:mod:`aeb_hil.plant.target`)
-  by one step, records the ground truth and checks whether the run has ended
-  (:mod:`aeb_hil.plant.truth`).
+  falls back to the driver and the DUT fault is recorded): ``ActuationMode`` Pedal applies
+  ``BrakePedalCmd``, Decel has the ESC (:mod:`aeb_hil.plant.esc`) track ``DecelRequest``;
+  then it integrates the driver, the ego, its wheels and brakes (:mod:`aeb_hil.plant.vehicle`)
+  and the target (:mod:`aeb_hil.plant.target`) by one step, records the ground truth and checks
+  whether the run has ended (:mod:`aeb_hil.plant.truth`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import can
 
-from aeb_hil.bus.clock import STEP_NS, STEP_S
+from aeb_hil.bus.clock import NS_PER_MS, STEP_NS, STEP_S
 from aeb_hil.bus.receiver import Receiver
 from aeb_hil.bus.schedule import Schedule
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.enums import AebState, AuthTarget, FaultFlag
+from aeb_hil.dbc.enums import (
+    ActuationMode,
+    AebState,
+    AuthTarget,
+    EndReason,
+    FaultFlag,
+    RunStatus,
+)
 from aeb_hil.dbc.secoc import AUTH_FRAME, AUTHENTICATED
 from aeb_hil.plant import driver as drv
-from aeb_hil.plant import sensors, target, vehicle
+from aeb_hil.plant import esc, sensors, target, vehicle
 from aeb_hil.plant.config import PlantConfig, Variant
+from aeb_hil.plant.dut_monitor import BenchMonitor, DutMonitor
 from aeb_hil.plant.frames import FrameBuilder, PlantView, rng_streams
 from aeb_hil.plant.geometry import Pose
 from aeb_hil.plant.truth import NUISANCE_EXTRA_S, EndCheck, TruthRecorder, end_reason
@@ -45,6 +57,20 @@ VEHICLE_DBC_NAME = "vehicle.dbc"
 EVENT_FRAMES = frozenset({*AUTHENTICATED[AuthTarget.REMOTE_VEHICLE], *AUTH_FRAME.values()})
 BRAKE_REQUEST = "AEB_BrakeRequest"
 AEB_STATUS = "AEB_Status"
+END_REASONS = {
+    "ego-stopped": EndReason.EGO_STOPPED,
+    "collision": EndReason.COLLISION,
+    "target-cleared": EndReason.TARGET_CLEARED,
+    "ego-cleared": EndReason.EGO_CLEARED,
+    "timeout": EndReason.TIMEOUT,
+    "aborted": EndReason.ABORTED,
+    "scenario-end": EndReason.SCENARIO_END,
+    "dut-silent": EndReason.NODE_LOST,
+    "dut-hung": EndReason.NODE_LOST,
+}
+START_WINDOW_TICKS = 4  # the first AEB_BrakeRequest is due at the first tick; 3 periods grace
+RATE_WINDOW_NS = 100 * NS_PER_MS  # window of the second-sender check
+RATE_FACTOR = 1.5  # more brake requests than this times the nominal rate: a second sender
 
 
 def plant_schedule(codec: Codec) -> Schedule:
@@ -71,6 +97,20 @@ class PlantNode:
         self.config = config
         self.schedule = plant_schedule(codec)
         self.receiver = Receiver(codec, timeout_periods=config.command_timeout_cycles)
+        tick_ns = self.schedule.tick_period_steps * STEP_NS
+        self.monitor = DutMonitor(
+            command_timeout_ns=self.receiver.timeout_ns(BRAKE_REQUEST),
+            start_window_ns=START_WINDOW_TICKS * tick_ns,
+        )
+        self.bench = BenchMonitor()
+        self._dut_ids = frozenset(
+            codec.frame_id(m.name) for m in codec.messages if m.senders and m.senders[0] == ECU_NODE
+        )
+        self._own_ids = frozenset(codec.frame_id(name) for name, _ in self.schedule) | {
+            codec.frame_id(name) for name in (*EVENT_FRAMES, "HIL_Tick", "HIL_RunStatus")
+        }
+        self._rate_limit = round(RATE_FACTOR * RATE_WINDOW_NS / tick_ns)
+        self._rate_window = (-1, 0)  # (window index, fresh brake requests in it)
         self.scenario = config.world()
         self.world = self.scenario.intersection
         self.ego_start, nominal = initial_poses(self.scenario)
@@ -107,6 +147,12 @@ class PlantNode:
         self.cmd_decel = 0.0
         self.cmd_active = False
         self.cmd_throttle_cut = False
+        self.cmd_mode = ActuationMode.PEDAL
+        self.esc_params = esc.EscParams(
+            decel_per_unit_demand_mps2=vehicle.decel_per_unit_pedal_mps2(config.vehicle)
+        )
+        self.esc_state = esc.IDLE
+        self._dut_demand = 0.0
         self.command_timeouts = 0
         self.rejected_commands = 0
         self._cmd_was_fresh = False
@@ -118,6 +164,9 @@ class PlantNode:
 
         self.k = 0
         self.end_reason: str | None = None
+        self.tap: Callable[[can.Message, int], Any] | None = None  # sees every frame sent
+        self.realtime: dict[str, Any] | None = None  # realtime timing, set by the realtime loop
+        self.trace_frames: int | None = None
         self._pose_k = -1
         self._poses_cache = (self.ego_start, self.target_start)
         self._pedal_applied = 0.0
@@ -137,6 +186,11 @@ class PlantNode:
     @property
     def finished(self) -> bool:
         return self.end_reason is not None
+
+    def abort(self, reason: str) -> None:
+        """End the run now (the DUT went away, the runner stopped it)."""
+        if self.end_reason is None:
+            self.end_reason = reason
 
     def _poses(self) -> tuple[Pose, Pose]:
         """(ego, target) rectangles at this step (built only when a sensor or check needs them)."""
@@ -167,14 +221,25 @@ class PlantNode:
         frame = self.receiver.receive(msg, now_ns)
         if frame is None:
             return
+        if frame.frame_id in self._own_ids:
+            self.bench.add(
+                f"foreign-{frame.name}",
+                f"another sender of {frame.name} (0x{frame.frame_id:03X}) is on the bus",
+            )
+            return
+        if frame.frame_id in self._dut_ids:
+            self.monitor.on_frame(frame.name, frame.e2e, now_ns)
         if frame.name == BRAKE_REQUEST:
+            self._count_command(now_ns)  # every frame, valid or not: two senders double the rate
             if not frame.fresh:
                 self.rejected_commands += 1
                 return
+            self.monitor.on_command(now_ns)
             sig = frame.signals
             self.cmd_pedal = float(sig["BrakePedalCmd"])
             self.cmd_decel = float(sig["DecelRequest"])
             self.cmd_active = bool(sig["BrakeRequestActive"])
+            self.cmd_mode = ActuationMode(int(sig.get("ActuationMode", 0)))
             self.cmd_throttle_cut = self.cmd_throttle_cut or bool(sig["ThrottleCut"])
             if self.cmd_active and self.first_stage is None:
                 self.first_stage = int(sig["AebStage"])
@@ -184,6 +249,20 @@ class PlantNode:
             self.ecu_fault_flags_seen |= int(frame.signals["FaultFlags"])
             if self.cmd_active and self.first_trigger is None and self.last_trigger:
                 self.first_trigger = self.last_trigger
+
+    def _count_command(self, now_ns: int) -> None:
+        """Brake requests per window: a second sender of the DUT's frame doubles the rate."""
+        index = now_ns // RATE_WINDOW_NS
+        window, count = self._rate_window
+        count = count + 1 if window == index else 1
+        self._rate_window = (index, count)
+        if count > self._rate_limit:
+            self.bench.add(
+                "second-sender",
+                f"more than {self._rate_limit} AEB_BrakeRequest frames within "
+                f"{RATE_WINDOW_NS // NS_PER_MS} ms: a second sender of the DUT's frame (or a DUT "
+                "that sends it too often)",
+            )
 
     def on_frame(self, msg: can.Message) -> None:
         """A frame received now (at this step)."""
@@ -205,7 +284,8 @@ class PlantNode:
         if self._cmd_was_fresh and not fresh:
             self.command_timeouts += 1
         self._cmd_was_fresh = fresh
-        ecu_pedal = self.cmd_pedal if fresh else 0.0
+        self.monitor.check(self.now_ns, fresh)
+        ecu_pedal = self._dut_brake_demand(fresh, dt)
         self.driver, d_out = drv.step(
             self.driver,
             drv.DriverInputs(speed_mps=self.vehicle.speed_mps, throttle_cut=self.cmd_throttle_cut),
@@ -220,6 +300,7 @@ class PlantNode:
             dt,
         )
         self.outputs = out
+        self._dut_demand = ecu_pedal if ecu_pedal >= d_out.brake_pedal else 0.0
         self._pedal_applied = pedal
         self._throttle = d_out.throttle
         self.target = target.step(self.target, dt)
@@ -244,11 +325,39 @@ class PlantNode:
             )
         )
 
+    def send_run_status(self) -> None:
+        """``HIL_RunStatus``: the run has ended, why, at which step (for the DUT's benefit)."""
+        reason = END_REASONS.get(self.end_reason or "", EndReason.NONE)
+        self._send(
+            "HIL_RunStatus",
+            {
+                "Status": int(RunStatus.ENDED),
+                "EndReason": int(reason),
+                "Step": self.k,
+                "RunId": self.config.run_id,
+            },
+        )
+
+    def _dut_brake_demand(self, fresh: bool, dt_s: float) -> float:
+        """The DUT's brake demand (0..1 of the maximum pressure) for this step."""
+        if fresh and self.cmd_mode == ActuationMode.DECEL:
+            request = self.cmd_decel if self.cmd_active else None
+            self.esc_state, demand = esc.step(
+                self.esc_state, request, -self.vehicle.accel_mps2, self.esc_params, dt_s
+            )
+            return demand
+        self.esc_state = esc.IDLE
+        if fresh and self.cmd_mode == ActuationMode.PEDAL:
+            return self.cmd_pedal
+        return 0.0
+
     # --- transmit --------------------------------------------------------------------------
     def _send(self, name: str, signals: dict[str, Any]) -> can.Message:
         msg = self.codec.encode(name, signals, timestamp=self.now_s, saturate=True)
         if self.bus is not None:
             self.bus.send(msg)
+        if self.tap is not None:
+            self.tap(msg, self.now_ns)
         return msg
 
     def _authenticate(self, auth: AuthTarget, *frames: can.Message) -> None:
@@ -311,6 +420,7 @@ class PlantNode:
             float(self.cmd_throttle_cut),
             out.master_pressure_bar if out else 0.0,
             out.slip[0] if out else 0.0,
+            self._dut_demand,
         )
 
     def truth(self) -> dict[str, Any]:
@@ -334,6 +444,10 @@ class PlantNode:
                 str(f.name).lower() for f in FaultFlag if self.ecu_fault_flags_seen & f
             ],
             "ecu_states": [AebState(s).name.lower() for s in sorted(self.ecu_states_seen)],
+            "dut_faults": self.monitor.as_list(),
+            "invalid_reasons": self.bench.as_list(),
+            "realtime": self.realtime,
+            "trace_frames": self.trace_frames,
         }
 
     def save_truth(self, path: Path) -> None:

@@ -49,6 +49,7 @@ TRUTH_KEYS = (
     "throttle_cut",
     "master_pressure_bar",
     "front_slip",
+    "dut_brake_demand",  # the part of the brake demand (0..1) the DUT caused
 )
 
 

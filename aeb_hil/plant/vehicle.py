@@ -256,6 +256,13 @@ def static_wheel_loads_n(params: VehicleParams) -> tuple[float, float, float, fl
     return (front, front, rear, rear)
 
 
+def decel_per_unit_pedal_mps2(params: VehicleParams) -> float:
+    """Deceleration a full brake demand gives where friction allows: all four wheels' brake
+    torque at the maximum pressure over the wheel radius and the mass (the pedal map's slope)."""
+    b = params.brakes
+    return b.torque_gain_nm_per_bar * b.max_pressure_bar / (params.wheel_radius_m * params.mass_kg)
+
+
 def kinetic_energy_j(state: VehicleState, params: VehicleParams) -> float:
     """Translational plus rotational kinetic energy of the vehicle and its four wheels."""
     w = state.wheel_omega_radps

@@ -29,6 +29,7 @@ def _brake_frame(codec: Codec, pedal: float, active: bool, throttle_cut: bool) -
             "AebState": 3 if active else 1,
             "AebStage": 1 if active else 0,
             "ActiveSystem": 1,
+            "ActuationMode": 0,
         },
     )
 

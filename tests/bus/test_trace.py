@@ -55,6 +55,7 @@ def _brake(codec: Codec, t_s: float) -> can.Message:
         "AebState": "Braking",
         "AebStage": "LevelC",
         "ActiveSystem": "TypeA",
+        "ActuationMode": "Pedal",
     }
     return codec.encode("AEB_BrakeRequest", signals, timestamp=t_s)
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import re
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -45,21 +46,50 @@ def test_fault_table_reports_what_the_ecu_saw() -> None:
     assert all(r["aeb_activated"] for r in runs.values())
 
 
-@pytest.mark.parametrize("node", ["ecu", "plant"])
-def test_a_killed_process_ends_the_run_within_a_second(node: str) -> None:
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_killed_ecu_fails_the_run_at_that_simulated_time(mode: str, tmp_path: Path) -> None:
+    """--kill ecu@1.5: the DUT fault ``exited`` at 1.5 s of simulated time (lockstep: exactly,
+    the plant paused there; realtime: within 0.2 s), a FAIL, exit status 0 (or 3 when the
+    machine could not keep real time), no process left."""
+    result = tmp_path / "run.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "aeb_hil.hil_runner.cli", "run", "--kill", f"{node}@1.5"],
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", "run", "--mode", mode,
+         "--kill", "ecu@1.5", "--json", str(result)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert proc.returncode in (0, 3), proc.stderr
+    record = json.loads(result.read_text())
+    assert record["verdict"] != "PASS"
+    exited = [f for f in record["dut_faults"] if f["kind"] == "exited"]
+    assert exited and "killed by --kill" in exited[0]["detail"], record["dut_faults"]
+    if mode == "lockstep":
+        assert exited[0]["t_s"] == pytest.approx(1.5, abs=0.011)  # the tick at or after 1.5 s
+    else:
+        assert 1.5 <= exited[0]["t_s"] <= 1.7
+    orphans = subprocess.run(
+        ["pgrep", "-f", "aeb_hil.plant.cli|aeb_hil.ecu_emulator.cli"],
+        capture_output=True,
+        text=True,
+    )
+    assert orphans.stdout.strip() == ""
+
+
+def test_a_killed_plant_is_an_error_of_the_bench() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "aeb_hil.hil_runner.cli", "run", "--kill", "plant@1.5"],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert proc.returncode == 1
-    name = "ECU" if node == "ecu" else "plant"
-    assert proc.stderr.startswith(f"error: {name} process exited with status -9"), proc.stderr
-    detected = re.search(r"detected ([\d.]+) s later", proc.stderr)
-    assert detected and float(detected.group(1)) < 1.0
+    assert proc.stderr.startswith("error: plant process exited with status -9"), proc.stderr
+    assert "(killed by --kill)" in proc.stderr
     orphans = subprocess.run(
-        ["pgrep", "-f", "aeb_hil.plant.node|ecu_emulator.node"], capture_output=True, text=True
+        ["pgrep", "-f", "aeb_hil.plant.cli|aeb_hil.ecu_emulator.cli"],
+        capture_output=True,
+        text=True,
     )
     assert orphans.stdout.strip() == ""
 

@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -62,7 +63,7 @@ def test_main_job_lockstep_with_trace_that_decodes(tmp_path: Path) -> None:
     trace, result = tmp_path / "run.log", tmp_path / "run.json"
     proc = _hil("run", "--trace", str(trace), "--json", str(result))
     assert proc.returncode == 0, proc.stderr
-    assert "AVOIDED" in proc.stdout
+    assert proc.stdout.startswith("PASS: ")
     record = json.loads(result.read_text())
     assert record["mode"] == "lockstep" and record["system"] == "type-a"
     assert not record["collision"] and record["aeb_activated"]
@@ -120,22 +121,38 @@ def test_external_dut_gets_the_same_verdict_as_the_builtin_ecu(tmp_path: Path) -
     _same_numbers(json.loads(builtin.read_text()), json.loads(external.read_text()))
 
 
+def test_a_dut_that_cannot_be_started_is_a_clear_error() -> None:
+    proc = _hil("run", "--dut", "external", "--dut-cmd", "no-such-program-aeb", timeout=120)
+    assert proc.returncode == 1
+    assert proc.stderr.startswith("error: ") and "cannot start DUT" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
 @pytest.mark.parametrize(
-    ("dut_cmd", "message"),
+    ("dut_cmd", "kind", "hint"),
     [
-        ("no-such-program-aeb", "cannot start DUT"),
-        ("sh -c 'exit 3'", "DUT process exited with status 3"),
-        ("sleep 60", "did not answer HIL_Tick"),
+        ("sh -c 'exit 3'", "exited", "exited with status 3"),
+        ("sleep 60", "silent-at-start", "does the DUT speak HIL_Tick?"),
     ],
 )
-def test_a_dut_that_fails_is_a_clear_error(dut_cmd: str, message: str) -> None:
+def test_a_dut_that_exits_or_never_answers_fails(
+    dut_cmd: str, kind: str, hint: str, tmp_path: Path
+) -> None:
+    """A valid run of a broken DUT: FAIL with the fault, exit status 0, nothing left behind."""
+    result = tmp_path / "run.json"
+    started = time.monotonic()
     proc = _hil(
-        "run", "--dut", "external", "--dut-cmd", dut_cmd, "--start-timeout", "3", timeout=120
+        "run", "--dut", "external", "--dut-cmd", dut_cmd, "--json", str(result), timeout=120
     )
-    assert proc.returncode != 0
-    assert proc.stderr.startswith("error: ") and message in proc.stderr, proc.stderr
-    assert "Traceback" not in proc.stderr
-    leftover = subprocess.run(["pgrep", "-fx", "sleep 60"], capture_output=True, text=True)
+    elapsed = time.monotonic() - started
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("FAIL: DUT fault "), proc.stdout
+    record = json.loads(result.read_text())
+    assert record["verdict"] == "FAIL" and not record["passed"] and record["valid"]
+    faults = {f["kind"]: f for f in record["dut_faults"]}
+    assert kind in faults and hint in faults[kind]["detail"], record["dut_faults"]
+    assert elapsed < 20  # the default start timeout is 3 s, not 30
+    leftover = subprocess.run(["pgrep", "-fx", dut_cmd], capture_output=True, text=True)
     assert leftover.stdout.strip() == ""
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 
 pytestmark = pytest.mark.slow
@@ -9,7 +12,7 @@ pytestmark = pytest.mark.slow
 README_EXAMPLE = """
 def test_blind_intersection(run_scenario):
     result = run_scenario(system="radar", field="open", ego_kph=30, target_kph=30)
-    assert not result["collision"]
+    assert result["verdict"] == "PASS", result["verdict_reason"]
     assert result["brake_start_distance_m"] > 5
 """
 
@@ -38,6 +41,20 @@ def test_brakes(run_scenario):
     )
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "--hil-mode", "inprocess")
     result.assert_outcomes(failed=1)
+
+
+def test_a_broken_dut_fails_the_users_test(pytester: pytest.Pytester) -> None:
+    """The contract ECU with a fault (a frozen alive counter once braking): never a pass."""
+    ecu = Path(__file__).resolve().parents[2] / "examples" / "python_ecu" / "minimal_ecu.py"
+    pytester.makepyfile(test_user=README_EXAMPLE)
+    result = pytester.runpytest_subprocess(
+        "-p",
+        "no:cacheprovider",
+        "--hil-dut-cmd",
+        f"{sys.executable} {ecu} --mode lockstep --fault frozen-counter",
+    )
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["*DUT fault e2e*"])
 
 
 def test_the_plugin_is_registered_by_entry_point(pytestconfig: pytest.Config) -> None:

@@ -139,6 +139,7 @@ BRAKE = {
     "AebState": 3,
     "AebStage": 2,
     "ActiveSystem": 1,
+    "ActuationMode": 0,
 }
 
 

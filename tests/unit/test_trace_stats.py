@@ -17,6 +17,7 @@ from aeb_hil.hil_runner.trace import (
     EcuStats,
     MessageStats,
     TraceStats,
+    format_stats,
     stats_codec,
     stats_json,
     trace_stats,
@@ -41,6 +42,7 @@ def _request(codec: Codec, t_s: float, active: bool) -> can.Message:
         "AebState": "Braking" if active else "Standby",
         "AebStage": "LevelA" if active else "None",
         "ActiveSystem": "Radar" if active else "None",
+        "ActuationMode": "Pedal",
     }
     return codec.encode("AEB_BrakeRequest", signals, timestamp=t_s)
 
@@ -278,3 +280,33 @@ def test_cli_shows_and_writes_the_realtime_figures(
     speed = next(m for m in data["messages"] if m["name"] == "ESC_VehicleSpeed")
     assert speed["within_tolerance"] == pytest.approx(1.0)
     assert stats_json(_stats(msgs))["ecu"]["requests"] == 10
+
+
+@pytest.mark.parametrize(
+    ("pause_s", "stop_at_s", "silences", "at_end"),
+    [
+        (None, None, 0, False),
+        ((0.50, 0.53), None, 0, False),  # 30 ms of quiet: three periods, not more
+        ((0.50, 0.54), None, 1, False),
+        (None, 1.0, 1, True),  # the sender stopped 1 s before the trace ended
+    ],
+)
+def test_a_silent_sender_is_flagged_not_on_time(
+    pause_s: tuple[float, float] | None, stop_at_s: float | None, silences: int, at_end: bool
+) -> None:
+    codec = Codec()
+    msgs = [_speed(codec, T0_S + k * 0.01) for k in range(200)]
+    ecu = Codec()
+    for k in range(200):
+        t = k * 0.01
+        if pause_s is not None and pause_s[0] < t < pause_s[1] - 1e-9:
+            continue
+        if stop_at_s is not None and t >= stop_at_s:
+            continue
+        msgs.append(_request(ecu, T0_S + t, active=False))
+    stats = _stats(msgs)
+    request = next(m for m in stats.messages if m.name == "AEB_BrakeRequest")
+    assert request.silences == silences
+    assert (request.silent_at_end_s is not None) == at_end
+    text = format_stats(stats)
+    assert ("silent: AEB_BrakeRequest" in text) == bool(silences)

@@ -24,6 +24,7 @@ from aeb_hil.bus.config import (
 )
 from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.cli import main
+from aeb_hil.hil_runner.processes import private_bus
 
 
 @pytest.fixture(autouse=True)
@@ -121,6 +122,10 @@ def test_default_is_vcan0_when_it_exists(clean_can_config: Path) -> None:
 def test_channel_without_interface_picks_the_interface(channel: str, interface: str) -> None:
     config = bus_config_from_args(_parse(["-c", channel]))
     assert (config["interface"], config["channel"]) == (interface, channel)
+    # a chosen channel is a chosen bus: a run uses it (and a DUT already on it can be tested),
+    # it does not fall back to a private broker
+    assert config.origin == "arguments"
+    assert not private_bus(config)
 
 
 # --- opening ---------------------------------------------------------------------------------

@@ -4,7 +4,9 @@
   with can-utils' own ``candump -L vcan0`` recording beside our recorder; both traces decoded
   with ``cantools decode`` and compared frame by frame;
 - the C firmware (examples/firmware_c) as the DUT in realtime: it avoids the collision at
-  30/30 km/h in the open field, and a firmware killed mid-run is reported, without a hang.
+  30/30 km/h in the open field, with ``candump -L -r 8388608`` beside our recorder (the same
+  frames); under software emulation such a run is INVALID (the bench cannot keep real time),
+  and a firmware killed mid-run (``--kill dut@2``) FAILs with the fault ``exited``, no hang.
 """
 
 from __future__ import annotations
@@ -130,9 +132,79 @@ def _build_firmware() -> None:
         pytest.fail(f"{FIRMWARE} is not built: make -C examples/firmware_c (before the VM)")
 
 
-def test_c_firmware_avoids_the_collision_in_realtime(tmp_path: Path) -> None:
+KVM = os.environ.get("AEB_HIL_VM_ACCEL") == "kvm"
+
+
+def test_c_firmware_in_realtime_with_candump_beside_our_recorder(tmp_path: Path) -> None:
+    """The C firmware brakes for the crossing target; a realtime trace of ours equals
+    ``candump -L -r 8388608`` frame for frame; and under QEMU's software emulation the bench
+    cannot keep real time, which makes the run INVALID with the slowdown, not a verdict."""
     _build_firmware()
-    result, trace = tmp_path / "fw.json", tmp_path / "fw.log"
+    result, ours, theirs = tmp_path / "fw.json", tmp_path / "fw.log", tmp_path / "candump.log"
+    with theirs.open("w") as sink:
+        candump = subprocess.Popen(["candump", "-L", "-r", "8388608", "vcan0"], stdout=sink)
+    try:
+        time.sleep(0.5)  # candump listening before the first frame
+        proc = _hil(
+            "run",
+            "--mode",
+            "realtime",
+            *BUS,
+            "--dut",
+            "external",
+            "--dut-cmd",
+            f"{FIRMWARE} vcan0",
+            "--system",
+            "radar",
+            "--field",
+            "open",
+            "--ego-kph",
+            "30",
+            "--target-kph",
+            "30",
+            *START,
+            "--json",
+            str(result),
+            "--trace",
+            str(ours),
+        )
+        time.sleep(0.5)
+    finally:
+        candump.send_signal(signal.SIGINT)
+        candump.wait(timeout=10)
+    record = json.loads(result.read_text())
+    assert record["aeb_activated"] and not record["collision"], record
+    assert not record["dut_faults"], record["dut_faults"]
+    if KVM:
+        assert proc.returncode == 0, proc.stderr
+    else:  # TCG: Python steps the plant several times slower than real time
+        assert proc.returncode == 3, proc.stdout + proc.stderr
+        assert record["verdict"] == "INVALID"
+        assert any(
+            "slower than real time" in r or "overrun" in r for r in record["invalid_reasons"]
+        )
+        assert proc.stdout.startswith("INVALID: ")
+    our_frames, their_frames = _frames(ours), _frames(theirs)
+    assert len(our_frames) > 1000
+    assert our_frames == their_frames
+    stats = _hil("trace", "stats", str(ours))
+    _record(
+        "vcan-firmware-realtime",
+        {
+            "verdict": {k: v for k, v in record.items() if k != "series"},
+            "frames_ours": len(our_frames),
+            "frames_candump": len(their_frames),
+            "identical": our_frames == their_frames,
+            "trace_stats": stats.stdout[-4000:],
+        },
+    )
+
+
+def test_firmware_killed_mid_run_fails_it_without_a_hang(tmp_path: Path) -> None:
+    """``--kill dut@2`` (simulated seconds): the run ends with the DUT fault ``exited``."""
+    _build_firmware()
+    result = tmp_path / "killed.json"
+    started = time.monotonic()
     proc = _hil(
         "run",
         "--mode",
@@ -147,87 +219,30 @@ def test_c_firmware_avoids_the_collision_in_realtime(tmp_path: Path) -> None:
         "--field",
         "open",
         "--ego-kph",
-        "30",
+        "20",
         "--target-kph",
-        "30",
-        "--start-timeout",
-        "300",
+        "20",
+        *START,
+        "--kill",
+        "dut@2",
         "--json",
         str(result),
-        "--trace",
-        str(trace),
     )
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode in (0, 3), proc.stderr
     record = json.loads(result.read_text())
-    assert record["aeb_activated"] and not record["collision"], record
-    stats = _hil("trace", "stats", str(trace))
-    _record(
-        "vcan-firmware-realtime",
-        {
-            "verdict": {k: v for k, v in record.items() if k != "series"},
-            "trace_stats": stats.stdout[-4000:],
-        },
-    )
-
-
-def test_firmware_killed_mid_run_is_reported_without_a_hang() -> None:
-    _build_firmware()
-    started = time.monotonic()
-    run = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "aeb_hil.hil_runner.cli",
-            "run",
-            "--mode",
-            "realtime",
-            *BUS,
-            "--dut",
-            "external",
-            "--dut-cmd",
-            f"{FIRMWARE} vcan0",
-            "--system",
-            "radar",
-            "--field",
-            "open",
-            "--ego-kph",
-            "20",
-            "--target-kph",
-            "20",
-            "--start-timeout",
-            "300",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    try:
-        # wait until the plant is stepping (its process exists and the firmware answers)
-        deadline = time.monotonic() + 400
-        while subprocess.run(["pgrep", "-f", "aeb_hil.plant.node"], capture_output=True).returncode:
-            assert time.monotonic() < deadline, "the plant never started"
-            time.sleep(0.2)
-        time.sleep(3.0)
-        killed_at = time.monotonic()
-        subprocess.run(["pkill", "-KILL", "-x", "aeb_fw"], check=True)
-        _, stderr = run.communicate(timeout=60)
-        detected_s = time.monotonic() - killed_at
-    finally:
-        if run.poll() is None:
-            run.kill()
-    assert run.returncode != 0
-    assert stderr.startswith("error: ") and "DUT process exited" in stderr, stderr
-    assert detected_s < 15  # python start-up under emulation dominates; the poll is 50 ms
+    assert record["verdict"] != "PASS"
+    exited = [f for f in record["dut_faults"] if f["kind"] == "exited"]
+    assert exited and "killed by --kill" in exited[0]["detail"], record["dut_faults"]
+    assert 2.0 <= exited[0]["t_s"] <= 2.5  # the run ended within 0.5 s of simulated time
     leftover = subprocess.run(
-        ["pgrep", "-f", "aeb_hil.plant.node|aeb_fw"], capture_output=True, text=True
+        ["pgrep", "-f", "aeb_hil.plant.cli|aeb_fw"], capture_output=True, text=True
     )
     assert leftover.stdout.strip() == ""
     _record(
         "vcan-firmware-killed",
         {
-            "detected_after_kill_s": round(detected_s, 3),
+            "exited_fault": exited[0],
+            "verdict": record["verdict"],
             "total_s": round(time.monotonic() - started, 1),
-            "stderr": stderr.strip(),
         },
     )
