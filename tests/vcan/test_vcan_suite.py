@@ -55,6 +55,13 @@ def _frames(path: Path) -> list[str]:
     return out
 
 
+def _by_id(frames: list[str]) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for frame in frames:
+        out.setdefault(frame.split("#")[0], []).append(frame)
+    return out
+
+
 def _decode(path: Path) -> list[str]:
     """cantools decode of a candump -L file, timestamps and interface names stripped."""
     proc = subprocess.run(
@@ -104,6 +111,7 @@ def test_lockstep_on_vcan0_with_candump_beside_our_recorder(system: str, tmp_pat
             str(ours),
             "--json",
             str(result),
+            *START,
         )
         time.sleep(0.5)
     finally:
@@ -112,6 +120,7 @@ def test_lockstep_on_vcan0_with_candump_beside_our_recorder(system: str, tmp_pat
     assert proc.returncode == 0, proc.stderr
     record = json.loads(result.read_text())
     assert record["mode"] == "lockstep" and record["system"] == system
+    assert not record["dut_faults"] and record["valid"], record["verdict_reason"]
     our_frames, their_frames = _frames(ours), _frames(theirs)
     assert len(our_frames) > 5000
     assert our_frames == their_frames
@@ -186,7 +195,10 @@ def test_c_firmware_in_realtime_with_candump_beside_our_recorder(tmp_path: Path)
         assert proc.stdout.startswith("INVALID: ")
     our_frames, their_frames = _frames(ours), _frames(theirs)
     assert len(our_frames) > 1000
-    assert our_frames == their_frames
+    # frame for frame per sender: every ID's frames in the same order, none lost or extra. (Two
+    # senders on different CPUs reach different sockets of vcan0 in different interleavings:
+    # the kernel loops a frame back on the sender's CPU, so only each sender's order is one.)
+    assert _by_id(our_frames) == _by_id(their_frames)
     stats = _hil("trace", "stats", str(ours))
     _record(
         "vcan-firmware-realtime",
@@ -194,7 +206,7 @@ def test_c_firmware_in_realtime_with_candump_beside_our_recorder(tmp_path: Path)
             "verdict": {k: v for k, v in record.items() if k != "series"},
             "frames_ours": len(our_frames),
             "frames_candump": len(their_frames),
-            "identical": our_frames == their_frames,
+            "identical_per_id": _by_id(our_frames) == _by_id(their_frames),
             "trace_stats": stats.stdout[-4000:],
         },
     )
