@@ -2,6 +2,12 @@
 drive that has no threat. Required: no crash, no dead receive thread, no deceleration request,
 every rejected frame counted by reason.
 
+The ECU holds a V2X key and the normal drive carries authentic V2X traffic (a remote vehicle
+driving away, the friction map, each with its SecOC authenticator), so that the receiver has
+accepted freshness values when the attacks come: forged V2X frames that pass E2E (a phantom on
+a collision course) with junk or missing authenticators, junk and replayed authenticators, and
+valid-looking HIL frames.
+
     python benchmarks/fuzz_ecu.py --frames 1000000 --seed 1 [--json out.json]
 
 The frames reach the node through python-can's virtual bus and a Notifier thread (the node's
@@ -26,7 +32,8 @@ import numpy as np
 
 from aeb_hil.bus.clock import STEP_NS
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.enums import AebState
+from aeb_hil.dbc.enums import AebState, AuthTarget
+from aeb_hil.dbc.secoc import AUTH_FRAME, SecOcSender
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 
 KINDS = (
@@ -40,7 +47,13 @@ KINDS = (
     "error-frame",
     "remote-frame",
     "burst",
+    "v2x-forged",
+    "secoc-junk",
+    "secoc-replay",
+    "hil",
 )
+SECURITY_KINDS = frozenset({"v2x-forged", "secoc-junk", "secoc-replay", "hil"})
+KEY = bytes(range(0x40, 0x50))
 EGO_MPS = 40 / 3.6
 TICK_S = 0.01
 
@@ -52,6 +65,8 @@ class FuzzReport:
     frames_normal: int
     fuzz_by_kind: dict[str, int] = field(default_factory=dict)
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
+    secoc_rejected_by_reason: dict[str, int] = field(default_factory=dict)
+    secoc_accepted: int = 0
     accepted_fuzz_frames: int = 0
     ticks: int = 0
     braking_ticks: int = 0
@@ -86,6 +101,37 @@ class _Counting(can.Listener):
         with self.cond:
             if not self.cond.wait_for(lambda: self.handled >= count, timeout_s):
                 raise RuntimeError(f"receive thread stuck at {self.handled}/{count} frames")
+
+
+def _v2x_frames(codec: Codec, gateway: SecOcSender, k: int) -> list[can.Message]:
+    """Authentic V2X every 100 ms: a remote vehicle far behind the ego driving away (west), the
+    friction map; each followed by its authenticator."""
+    if k % 100:
+        return []
+    t = k / 1000.0
+    pos = codec.encode("V2X_RemotePos", {"VehicleId": 7, "PosX": -200.0 - 10.0 * t, "PosY": 0.0})
+    motion = codec.encode(
+        "V2X_RemoteMotion", {"VehicleId": 7, "Speed": 10.0, "Heading": 3.1416, "MsgAge": 20}
+    )
+    fmap = codec.encode(
+        "V2X_FrictionMap",
+        {"EntryValid": 1, "SegmentId": 1, "MuPotential": 0.85, "Confidence": 0.9, "Age": 5.0},
+    )
+    out = [pos, motion]
+    out.append(
+        codec.encode(
+            AUTH_FRAME[AuthTarget.REMOTE_VEHICLE],
+            gateway.authenticate(AuthTarget.REMOTE_VEHICLE, bytes(pos.data) + bytes(motion.data)),
+        )
+    )
+    out += [
+        fmap,
+        codec.encode(
+            AUTH_FRAME[AuthTarget.FRICTION_MAP],
+            gateway.authenticate(AuthTarget.FRICTION_MAP, bytes(fmap.data)),
+        ),
+    ]
+    return out
 
 
 def _normal_frames(codec: Codec, k: int) -> list[can.Message]:
@@ -132,9 +178,56 @@ def _normal_frames(codec: Codec, k: int) -> list[can.Message]:
     return frames
 
 
-def _fuzz_frame(
-    rng: np.random.Generator, kind: str, codec: Codec, ids: list[int], history: list[can.Message]
+def _security_frame(
+    rng: np.random.Generator, kind: str, codec: Codec, history: list[can.Message]
 ) -> list[can.Message]:
+    """V2X, SecOC and HIL attacks (empty when ``history`` has nothing to replay yet)."""
+    if kind == "v2x-forged":  # a phantom on a collision course, E2E-valid, not authentic
+        pos = codec.encode(
+            "V2X_RemotePos",
+            {"VehicleId": 9, "PosX": float(rng.uniform(-5, 5)), "PosY": -float(rng.uniform(5, 40))},
+        )
+        motion = codec.encode(
+            "V2X_RemoteMotion",
+            {"VehicleId": 9, "Speed": float(rng.uniform(5, 20)), "Heading": 1.5708, "MsgAge": 0},
+        )
+        auth = codec.encode(
+            AUTH_FRAME[AuthTarget.REMOTE_VEHICLE],
+            {
+                "AuthTarget": 1,
+                "Freshness": int(rng.integers(0, 1 << 24)),
+                "Mac": int(rng.integers(0, 1 << 32)),
+            },
+        )
+        return [pos, motion, auth] if rng.random() < 0.7 else [pos, motion]
+    if kind == "secoc-junk":
+        name = AUTH_FRAME[AuthTarget(int(rng.integers(1, 3)))]
+        return [
+            codec.encode(
+                name,
+                {
+                    "AuthTarget": int(rng.integers(0, 16)),
+                    "Freshness": int(rng.integers(0, 1 << 24)),
+                    "Mac": int(rng.integers(0, 1 << 32)),
+                },
+            )
+        ]
+    if kind == "secoc-replay" and history:
+        auths = [m for m in history if m.arbitration_id in _auth_ids(codec)]
+        if auths:
+            return [auths[int(rng.integers(0, len(auths)))]]
+    if kind == "hil":
+        name = ("HIL_Tick", "HIL_TickDone", "HIL_RunControl", "HIL_RunStatus")[
+            int(rng.integers(0, 4))
+        ]
+        msg = codec.message(name)
+        values = {sig.name: int(rng.integers(0, 1 << min(sig.length, 31))) for sig in msg.signals}
+        return [codec.encode(name, values, saturate=True)]
+    return []
+
+
+def _foreign_frame(rng: np.random.Generator, kind: str, ids: list[int]) -> list[can.Message]:
+    """A frame of an ID no DBC defines, or an extended one."""
     known = set(ids)
     if kind == "unknown-id":
         while True:
@@ -146,12 +239,18 @@ def _fuzz_frame(
                 arbitration_id=fid, data=rng.bytes(int(rng.integers(0, 9))), is_extended_id=False
             )
         ]
-    if kind == "extended-id":
-        return [
-            can.Message(
-                arbitration_id=int(rng.integers(0, 1 << 29)), data=rng.bytes(8), is_extended_id=True
-            )
-        ]
+    return [
+        can.Message(
+            arbitration_id=int(rng.integers(0, 1 << 29)), data=rng.bytes(8), is_extended_id=True
+        )
+    ]
+
+
+def _fuzz_frame(
+    rng: np.random.Generator, kind: str, codec: Codec, ids: list[int], history: list[can.Message]
+) -> list[can.Message]:
+    if kind in ("unknown-id", "extended-id"):
+        return _foreign_frame(rng, kind, ids)
     fid = ids[int(rng.integers(0, len(ids)))]
     if kind == "wrong-dlc":
         dlc = int(rng.choice([d for d in range(9) if d != 8]))
@@ -167,6 +266,10 @@ def _fuzz_frame(
         elif kind == "bad-counter":
             data[1] = (data[1] & 0xF0) | ((data[1] + int(rng.integers(4, 16))) & 0x0F)
         return [can.Message(arbitration_id=base.arbitration_id, data=data, is_extended_id=False)]
+    if kind in SECURITY_KINDS:
+        frames = _security_frame(rng, kind, codec, history)
+        if frames:
+            return frames
     if kind == "error-frame":
         return [
             can.Message(
@@ -186,6 +289,10 @@ def _fuzz_frame(
     ]
 
 
+def _auth_ids(codec: Codec) -> frozenset[int]:
+    return frozenset(codec.frame_id(name) for name in AUTH_FRAME.values())
+
+
 def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
     """Fuzz the ECU node with at least ``n_frames`` adversarial frames."""
     rng = np.random.default_rng(seed)
@@ -200,8 +307,9 @@ def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
         can.Bus(interface="virtual", channel=channel) as node_bus,
         can.Bus(interface="virtual", channel=channel) as feed_bus,
     ):
-        node = EcuNode(node_bus, Codec(), make_params(system))
-        ids = [m.frame_id for m in node.codec.messages if m.name.split("_")[0] != "HIL"]
+        node = EcuNode(node_bus, Codec(), make_params(system), v2x_key=KEY)
+        gateway = SecOcSender(KEY)
+        ids = [m.frame_id for m in node.codec.messages]
         listener = _Counting(node, clock)
         notifier = can.Notifier(node_bus, [listener], timeout=0.05)
         history: list[can.Message] = []
@@ -210,7 +318,7 @@ def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
         per_step = max(1, math.ceil(n_frames / 60_000))  # fuzz frames per ms (>= 60 s of drive)
         try:
             while report.frames_fuzzed < n_frames:
-                batch = _normal_frames(feeder, k)
+                batch = _normal_frames(feeder, k) + _v2x_frames(feeder, gateway, k)
                 report.frames_normal += len(batch)
                 for msg in batch:
                     if len(history) < 512:
@@ -256,6 +364,8 @@ def fuzz_ecu(n_frames: int, seed: int = 0, system: str = "radar") -> FuzzReport:
         if notifier.exception is not None:
             report.notifier_exception = repr(notifier.exception)
         report.rejected_by_reason = dict(node.codec.rx_rejected)
+        report.secoc_rejected_by_reason = dict(node.secoc.rejected)
+        report.secoc_accepted = node.secoc.accepted
         accepted = (
             report.frames_fuzzed + report.frames_normal - sum(node.codec.rx_rejected.values())
         )

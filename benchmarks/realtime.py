@@ -18,7 +18,6 @@ sender-to-broker hop, not the receiver's.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import re
@@ -111,14 +110,15 @@ def _ms(value: float | None) -> float | None:
     return None if value is None else value * 1000.0
 
 
-def node_env() -> dict[str, str]:
-    """The environment of the node processes: ours, plus a V2X key when the nodes use one
-    (the runner provisions a random per-run key the same way)."""
+def node_env(workdir: Path | None = None) -> dict[str, str]:
+    """The environment of the node processes: ours, plus a random V2X key for this run in a
+    0600 file of ``workdir`` (the runner provisions a per-run key the same way)."""
     env = dict(os.environ)
-    with contextlib.suppress(ImportError):
-        from aeb_hil.dbc.secoc import KEY_ENV
+    if workdir is not None:
+        from aeb_hil.dbc.secoc import KEY_FILE_ENV, STORE_ENV, write_key_file
 
-        env.setdefault(KEY_ENV, secrets.token_bytes(16).hex())
+        env[KEY_FILE_ENV] = str(write_key_file(secrets.token_bytes(16), workdir))
+        env[STORE_ENV] = str(workdir / "secoc")
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     return env
 
@@ -165,13 +165,13 @@ def realtime_run(
 ) -> RealtimeRun:
     """Run ``scenario`` (a ``hil_runner.scenario.Scenario`` dict) in realtime on the broker at
     ``url``; record the bus to ``trace_path``; with ``load``, background traffic meanwhile."""
-    env = node_env()
     bus_args = ["-i", "remote", "-c", url]
     system = str(scenario.get("system", "radar"))
     plant_scenario = {**scenario, "mode": "realtime"}
     errors: list[str] = []
     gen_result: dict[str, Any] | None = None
     with tempfile.TemporaryDirectory(prefix="aeb-bench-rt-") as tmp:
+        env = node_env(Path(tmp))
         ecu_log = Path(tmp) / "ecu.log"
         plant_log = Path(tmp) / "plant.log"
         with open_bus({"interface": "remote", "channel": url}) as rec_bus:

@@ -70,6 +70,7 @@ class Receiver:
         self._pending: dict[str, tuple[bytes, Entry]] = {}
         self.rejected: Counter[str] = Counter()
         self.last_e2e_error_ns: int | None = None
+        self.last_security_event_ns: int | None = None
         self.frames = 0
 
     # --- receive: decode and store only -------------------------------------------------
@@ -96,12 +97,12 @@ class Receiver:
         if frame.name in AUTHENTICATED_FRAMES and self.secoc is not None:
             self._pending[frame.name] = (bytes(msg.data), entry)
         elif frame.name in _AUTHENTICATORS and self.secoc is not None:
-            self._authenticate(frame.signals)
+            self._authenticate(frame.signals, now_ns)
         else:
             self._latest[frame.name] = entry
         return frame
 
-    def _authenticate(self, signals: Mapping[str, Any]) -> None:
+    def _authenticate(self, signals: Mapping[str, Any], now_ns: int) -> None:
         """Promote the pending frames an authenticator covers, if it verifies (the data ID in
         the frame, not the frame's name, says what it covers: it is inside the MAC)."""
         assert self.secoc is not None
@@ -110,6 +111,7 @@ class Receiver:
             names = AUTHENTICATED[target]
         except (ValueError, KeyError):
             self.rejected["secoc-bad-target"] += 1
+            self.last_security_event_ns = now_ns
             return
         pending = [self._pending.get(name) for name in names]
         payloads = None
@@ -118,6 +120,8 @@ class Receiver:
         status = self.secoc.verify(target, payloads, int(signals["Freshness"]), int(signals["Mac"]))
         if status is not AuthStatus.OK:
             self.rejected[f"secoc-{status.value}"] += 1
+            if status in SECURITY_EVENTS:
+                self.last_security_event_ns = now_ns
             return
         for name, item in zip(names, pending, strict=True):
             assert item is not None
@@ -142,6 +146,11 @@ class Receiver:
     def timeout_ns(self, name: str) -> int:
         return self._timeout_ns[name]
 
+    def security_event_within(self, now_ns: int, hold_ns: int) -> bool:
+        """An authenticator failed (forged, replayed, out of window) within ``hold_ns``."""
+        last = self.last_security_event_ns
+        return last is not None and now_ns - last <= hold_ns
+
     def e2e_error_within(self, now_ns: int, hold_ns: int) -> bool:
         """A protected frame failed its check no longer than ``hold_ns`` ago."""
         last = self.last_e2e_error_ns
@@ -163,3 +172,7 @@ class Receiver:
 
 
 _AUTHENTICATORS = frozenset(AUTH_FRAME.values())
+#: failed authenticators that are security events (a missing key or lost frames are not)
+SECURITY_EVENTS = frozenset(
+    {AuthStatus.BAD_MAC, AuthStatus.REPLAYED, AuthStatus.TOO_NEW, AuthStatus.MALFORMED}
+)

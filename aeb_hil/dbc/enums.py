@@ -139,6 +139,7 @@ class FaultFlag(IntFlag):
     V2X = 16  # bit 4
     TYRE = 32  # bit 5
     E2E = 64  # bit 6
+    SECURITY = 128  # bit 7
 
 
 class RadarSensor(IntEnum):
@@ -163,3 +164,47 @@ SYSTEM_NAMES: dict[str, ActiveSystem] = {
     "type-b": ActiveSystem.TYPE_B,
 }
 WHEELS = ("FL", "FR", "RL", "RR")  # order of every per-wheel tuple
+#: every message of vehicle.dbc and of hil.dbc (a file without one is not the contract)
+VEHICLE_MESSAGES = frozenset(
+    {
+        "ACU_IMU",
+        "AEB_BrakeRequest",
+        "AEB_FrictionEstimate",
+        "AEB_Status",
+        "CyberTyre_FL",
+        "CyberTyre_FR",
+        "CyberTyre_RL",
+        "CyberTyre_RR",
+        "ESC_BrakePressure",
+        "ESC_VehicleSpeed",
+        "ESC_WheelSpeeds",
+        "GNSS_Motion",
+        "GNSS_Position",
+        "RadarF_Obj0",
+        "RadarF_Obj1",
+        "RadarF_Obj2",
+        "RadarF_Obj3",
+        "RadarL_Obj0",
+        "RadarL_Obj1",
+        "RadarL_Obj2",
+        "RadarL_Obj3",
+        "RadarR_Obj0",
+        "RadarR_Obj1",
+        "RadarR_Obj2",
+        "RadarR_Obj3",
+        "V2X_FrictionMap",
+        "V2X_MapAuth",
+        "V2X_RemoteAuth",
+        "V2X_RemoteMotion",
+        "V2X_RemotePos",
+        "VCU_Pedals",
+    }
+)
+HIL_MESSAGES = frozenset(
+    {
+        "HIL_RunControl",
+        "HIL_RunStatus",
+        "HIL_Tick",
+        "HIL_TickDone",
+    }
+)

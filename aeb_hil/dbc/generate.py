@@ -99,6 +99,7 @@ FAULT_FLAGS = (
     (4, "V2X", "V2X"),
     (5, "TYRE", "tyre"),
     (6, "E2E", "E2E"),
+    (7, "SECURITY", "security (a V2X authenticator failed)"),
 )
 
 
@@ -830,6 +831,17 @@ def render_enums() -> str:
         "WHEELS = ("
         + ", ".join(f'"{w}"' for w, _ in WHEELS)
         + ")  # order of every per-wheel tuple",
+        "#: every message of vehicle.dbc and of hil.dbc (a file without one is not the contract)",
+        "VEHICLE_MESSAGES = frozenset(",
+        "    {",
+        *(f'        "{m.name}",' for m in sorted(vehicle_messages(), key=lambda m: m.name)),
+        "    }",
+        ")",
+        "HIL_MESSAGES = frozenset(",
+        "    {",
+        *(f'        "{m.name}",' for m in sorted(hil_messages(), key=lambda m: m.name)),
+        "    }",
+        ")",
         "",
     ]
     return "\n".join(lines)

@@ -27,7 +27,7 @@ from aeb_hil.bus.errors import USER_ERRORS, report_error
 from aeb_hil.bus.lockstep import serve
 from aeb_hil.bus.schedule import Schedule
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.secoc import load_key
+from aeb_hil.dbc.secoc import FreshnessStore, load_key
 from aeb_hil.ecu_emulator.node import SYSTEM_NAMES, EcuNode, make_params
 
 NOTIFIER_POLL_S = 0.05
@@ -90,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--v2x-key-file",
         default=None,
-        help="hex key that authenticates V2X frames (default: $AEB_HIL_V2X_KEY; none: no V2X)",
+        help="0600 file with the hex key that authenticates V2X frames (default: "
+        "$AEB_HIL_V2X_KEY_FILE, else $AEB_HIL_V2X_KEY; none: V2X is never used)",
     )
     add_bus_arguments(parser)
     return parser
@@ -107,12 +108,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _stop)
     try:
         codec = Codec()
+        key = load_key(args.v2x_key_file)
         node = EcuNode(
             None,
             codec,
             make_params(args.system),
-            v2x_key=load_key(args.v2x_key_file),
+            v2x_key=key,
             actuation=args.actuation,
+            freshness=FreshnessStore(key) if key else None,
         )
         with open_bus(bus_config_from_args(args)) as bus:
             node.bus = bus

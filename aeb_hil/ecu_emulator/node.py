@@ -32,7 +32,7 @@ from aeb_hil.dbc.enums import (
     AebState,
     FaultFlag,
 )
-from aeb_hil.dbc.secoc import SecOcReceiver
+from aeb_hil.dbc.secoc import FreshnessStore, SecOcReceiver
 from aeb_hil.ecu_emulator import inputs
 from aeb_hil.ecu_emulator.friction import FrictionEstimate, FrictionEstimator
 from aeb_hil.ecu_emulator.logic import ecu as logic
@@ -47,7 +47,7 @@ class EcuNodeParams:
     """Bus-side parameters of the ECU node."""
 
     timeout_cycles: float = 3.0  # an input is stale after this many of its DBC periods
-    e2e_fault_hold_s: float = 0.5  # FaultFlags.E2E stays set this long after a rejected frame
+    e2e_fault_hold_s: float = 0.5  # FaultFlags E2E/SECURITY stay set this long after an event
     tracker: TrackerParams = field(default_factory=TrackerParams)  # act on confirmed tracks only
     trust: TrustParams = field(default_factory=TrustParams)  # when the tyre estimate counts
 
@@ -77,7 +77,9 @@ class EcuNode:
         estimator: FrictionEstimator | None = None,
         v2x_key: bytes | None = None,
         actuation: str = "pedal",
+        freshness: FreshnessStore | None = None,
     ) -> None:
+        """``freshness``: SecOC freshness across restarts, for a key that is configuration."""
         self.bus = bus
         self.codec = codec
         self.params = params
@@ -90,7 +92,7 @@ class EcuNode:
         self.state = logic.initial_state(params)
         # V2X frames wait in the receiver until their authenticator verifies (SecOC-style);
         # without a key nothing verifies, so V2X data is never used
-        self.secoc = SecOcReceiver(v2x_key)
+        self.secoc = SecOcReceiver(v2x_key, store=freshness)
         self.receiver = Receiver(
             codec, timeout_periods=self.node_params.timeout_cycles, secoc=self.secoc
         )
@@ -159,6 +161,8 @@ class EcuNode:
             flags |= FaultFlag.V2X
         if rx.e2e_error_within(now_ns, self._e2e_hold_ns):
             flags |= FaultFlag.E2E
+        if rx.security_event_within(now_ns, self._e2e_hold_ns):
+            flags |= FaultFlag.SECURITY  # reported; the forged data was never used
         self._trust, est_mu = trusted_mu(
             self._trust,
             self.friction,

@@ -26,6 +26,7 @@ import os
 import secrets
 import select
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -41,7 +42,7 @@ from aeb_hil.bus.config import open_bus, vcan_available
 from aeb_hil.bus.errors import HilError
 from aeb_hil.bus.recorder import TraceRecorder
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.secoc import KEY_ENV
+from aeb_hil.dbc.secoc import KEY_ENV, KEY_FILE_ENV, STORE_ENV, write_key_file
 from aeb_hil.hil_runner.scenario import Scenario
 from aeb_hil.hil_runner.sim import RunResult, result_record, run_key
 from aeb_hil.plant.config import RUN_ID_MAX, PlantConfig
@@ -56,6 +57,8 @@ PLANT_MODULE = "aeb_hil.plant.cli"
 RUN_TIME_FACTOR = 20  # a run may take this many times its simulated time before it times out
 DUT = "DUT"  # the device under test: our ECU emulator or the user's command
 KILL_NODES = {"ecu": DUT, "dut": DUT, "plant": "plant"}
+RUN_DIR_PREFIX = "aeb-hil-run-"
+OWNER_FILE = "runner.pid"
 
 
 def parse_kill(kill: str | None) -> tuple[str, float] | None:
@@ -70,6 +73,29 @@ def parse_kill(kill: str | None) -> tuple[str, float] | None:
     if node.lower() not in KILL_NODES or not 0.0 <= seconds < 1e6:
         raise HilError(f"--kill: {kill!r} is not NODE@SECONDS with NODE ecu, dut or plant")
     return KILL_NODES[node.lower()], seconds
+
+
+def remove_stale_run_dirs(root: Path | None = None) -> list[Path]:
+    """Remove run directories whose runner is gone (a SIGKILLed ``hil`` cannot clean up after
+    itself: the next run does). Only our own, and only those whose owner process has ended."""
+    removed = []
+    for path in Path(root or tempfile.gettempdir()).glob(f"{RUN_DIR_PREFIX}*"):
+        try:
+            if path.stat().st_uid != os.getuid():
+                continue
+            pid = int((path / OWNER_FILE).read_text().strip())
+        except (OSError, ValueError):
+            continue
+        try:
+            os.kill(pid, 0)
+            continue  # still running
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path)
+    return removed
 
 
 def _bus_args(config: Mapping[str, Any]) -> list[str]:
@@ -87,9 +113,10 @@ def _node_command(module: str) -> list[str]:
 class Processes:
     """Child processes of a run, each in its own session so that nothing is left behind."""
 
-    def __init__(self, env: Mapping[str, str]) -> None:
+    def __init__(self, env: Mapping[str, str], drop: Sequence[str] = ()) -> None:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.env = {**os.environ, **env}
+        self.env = {k: v for k, v in os.environ.items() if k not in drop}
+        self.env.update(env)
         # our console scripts (aeb-ecu, aeb-plant) live beside this interpreter, venv or not
         scripts = str(Path(sys.executable).parent)
         self.env["PATH"] = os.pathsep.join([scripts, self.env.get("PATH", "")])
@@ -210,17 +237,25 @@ def run_processes(
     if dut_external and not dut_cmd and private_bus(bus_config):
         raise HilError(
             "an ECU already on the bus needs a bus it can share: give -i socketcan -c vcan0, "
-            "or start `hil bus` and pass -i remote -c ws://127.0.0.1:54701/ (or use --dut-cmd)"
+            "or start `hil bus` and pass the URL it prints (-i remote -c "
+            "ws://127.0.0.1:54701/TOKEN), or use --dut-cmd"
         )
     to_kill = parse_kill(kill)
     if to_kill is not None and to_kill[0] == DUT and dut_external and not dut_cmd:
         raise HilError("--kill ecu/dut needs a DUT the runner started (--dut-cmd)")
+    remove_stale_run_dirs()
     with ExitStack() as stack:
         config = stack.enter_context(default_bus_session(bus_config))
-        workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="aeb-hil-run-")))
+        workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix=RUN_DIR_PREFIX)))
+        (workdir / OWNER_FILE).write_text(f"{os.getpid()}\n")
         # children (our nodes and a DUT command) find the bus through python-can's variables;
-        # the run's V2X key is configuration of the gateway (plant) and the ECU, never code
-        procs = Processes({**session_env(config), KEY_ENV: run_key().hex()})
+        # the run's V2X key is configuration of the gateway (plant) and the ECU, never code,
+        # handed on as a 0600 file in the run's private directory, never in the environment
+        key, provisioned = run_key()
+        key_env = {KEY_FILE_ENV: str(write_key_file(key, workdir))}
+        if not provisioned:  # a key for this run only: its freshness lives and dies with the run
+            key_env[STORE_ENV] = str(workdir / "secoc")
+        procs = Processes({**session_env(config), **key_env}, drop=(KEY_ENV,))
         stack.callback(procs.stop_all)
         mode = scenario.mode
         recorder = None

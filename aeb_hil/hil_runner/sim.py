@@ -24,7 +24,7 @@ from aeb_hil.bus.engine import InProcessExchange, run_stepped
 from aeb_hil.bus.errors import HilError
 from aeb_hil.bus.inproc import InProcessBus, InProcessChannel
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.secoc import load_key
+from aeb_hil.dbc.secoc import FreshnessStore, load_key
 from aeb_hil.ecu_emulator.logic.ecu import EcuParams
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 from aeb_hil.hil_runner.scenario import Scenario
@@ -170,13 +170,20 @@ def run_inprocess(
 
             rec_bus = stack.enter_context(InProcessBus(channel))
             recorder = stack.enter_context(TraceRecorder(rec_bus, trace))
-        key = run_key()
+        key, provisioned = run_key()
         config = scenario.plant_config(key)
         if plant_overrides:
             config = dataclasses.replace(config, **plant_overrides)
-        plant = PlantNode(plant_bus, Codec(), config)
+        plant = PlantNode(plant_bus, Codec(), config, FreshnessStore(key) if provisioned else None)
         params = ecu_params if ecu_params is not None else make_params(scenario.system)
-        ecu = EcuNode(ecu_bus, Codec(), params, v2x_key=key, actuation=actuation)
+        ecu = EcuNode(
+            ecu_bus,
+            Codec(),
+            params,
+            v2x_key=key,
+            actuation=actuation,
+            freshness=FreshnessStore(key) if provisioned else None,
+        )
         run_stepped(
             plant.schedule, plant, InProcessExchange(ecu, ecu_bus, plant_bus, plant.receive)
         )
@@ -191,6 +198,9 @@ def run_inprocess(
     return RunResult(record, truth, count)
 
 
-def run_key() -> bytes:
-    """The V2X key of a run: $AEB_HIL_V2X_KEY when the user provisioned one, else random."""
-    return load_key() or secrets.token_bytes(16)
+def run_key() -> tuple[bytes, bool]:
+    """The V2X key of a run and whether it is configuration: the user's provisioned key
+    ($AEB_HIL_V2X_KEY_FILE or $AEB_HIL_V2X_KEY), else a random key for this run only (which
+    needs no freshness across restarts: no other run shares it)."""
+    key = load_key()
+    return (key, True) if key else (secrets.token_bytes(16), False)

@@ -16,6 +16,7 @@ when the simulated time reaches S seconds and, in lockstep, wait for ``resume`` 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -39,7 +40,7 @@ from aeb_hil.bus.lockstep import (
 )
 from aeb_hil.bus.recorder import TraceRecorder
 from aeb_hil.dbc.codec import Codec
-from aeb_hil.dbc.secoc import load_key
+from aeb_hil.dbc.secoc import FreshnessStore, load_key
 from aeb_hil.plant.config import PlantConfig
 from aeb_hil.plant.node import BRAKE_REQUEST, PlantNode
 
@@ -271,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tick-timeout", type=float, default=5.0, help="s per HIL_Tick answer")
     parser.add_argument(
         "--start-timeout",
-        type=float,
+        type=_positive_seconds,
         default=DEFAULT_START_TIMEOUT_S,
         help="s to wait for the ECU to answer (default %(default)g)",
     )
@@ -279,9 +280,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--pause-at", default="", help="comma-separated simulated seconds to pause at (runner)"
     )
     parser.add_argument("--control-fds", default=None, help="R,W: the runner's control pipe")
+    parser.add_argument(
+        "--v2x-key-file",
+        default=None,
+        help="0600 file with the gateway's hex V2X key (default: $AEB_HIL_V2X_KEY_FILE)",
+    )
     parser.add_argument("--debug", action="store_true")
     add_bus_arguments(parser)
     return parser
+
+
+def _positive_seconds(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
+    return value
 
 
 def _period_line(stats: RealtimeStats) -> str | None:
@@ -300,10 +313,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        config = PlantConfig.from_json(args.config, load_key())
+        key = load_key(args.v2x_key_file)
+        config = PlantConfig.from_json(args.config, key)
         pause_at = [float(x) for x in args.pause_at.split(",") if x.strip()]
         control = Control(args.control_fds, pause_at) if pause_at or args.control_fds else None
-        plant = PlantNode(None, Codec(), config)
+        plant = PlantNode(None, Codec(), config, FreshnessStore(key) if key else None)
         with open_bus(bus_config_from_args(args)) as bus:
             plant.bus = bus
             if args.mode == "lockstep":

@@ -40,7 +40,7 @@ from aeb_hil.dbc.enums import (
     FaultFlag,
     RunStatus,
 )
-from aeb_hil.dbc.secoc import AUTH_FRAME, AUTHENTICATED
+from aeb_hil.dbc.secoc import AUTH_FRAME, AUTHENTICATED, FreshnessStore
 from aeb_hil.plant import driver as drv
 from aeb_hil.plant import esc, sensors, target, vehicle
 from aeb_hil.plant.config import PlantConfig, Variant
@@ -91,7 +91,14 @@ def plant_schedule(codec: Codec) -> Schedule:
 class PlantNode:
     """The plant's bus shell around the pure physics and sensor models."""
 
-    def __init__(self, bus: can.BusABC | None, codec: Codec, config: PlantConfig) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC | None,
+        codec: Codec,
+        config: PlantConfig,
+        freshness: FreshnessStore | None = None,
+    ) -> None:
+        """``freshness``: the gateway's SecOC freshness across restarts (a configured key)."""
         self.bus = bus
         self.codec = codec
         self.config = config
@@ -107,7 +114,8 @@ class PlantNode:
             codec.frame_id(m.name) for m in codec.messages if m.senders and m.senders[0] == ECU_NODE
         )
         self._own_ids = frozenset(codec.frame_id(name) for name, _ in self.schedule) | {
-            codec.frame_id(name) for name in (*EVENT_FRAMES, "HIL_Tick", "HIL_RunStatus")
+            codec.frame_id(name)
+            for name in (*EVENT_FRAMES, "HIL_Tick", "HIL_RunStatus", "HIL_RunControl")
         }
         self._rate_limit = round(RATE_FACTOR * RATE_WINDOW_NS / tick_ns)
         self._rate_window = (-1, 0)  # (window index, fresh brake requests in it)
@@ -138,6 +146,7 @@ class PlantNode:
             ),
             self.rng["link"],
             config.v2x_key,
+            freshness,
         )
         self.frames = FrameBuilder(config, self.world, self.rng, self.gateway)
         self.outputs: vehicle.VehicleOutputs | None = None

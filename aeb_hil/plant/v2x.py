@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from aeb_hil.dbc.secoc import SecOcSender
+from aeb_hil.dbc.secoc import FreshnessStore, SecOcSender
 from aeb_hil.plant import sensors
 
 TARGET_VEHICLE_ID = 1  # the V2V identity of the target
@@ -26,12 +26,16 @@ class V2xGateway:
     """The link's in-flight messages and the gateway's SecOC freshness counter."""
 
     def __init__(
-        self, link: sensors.Link5GParams, rng: np.random.Generator, key: bytes | None
+        self,
+        link: sensors.Link5GParams,
+        rng: np.random.Generator,
+        key: bytes | None,
+        freshness: FreshnessStore | None = None,
     ) -> None:
         self.params = link
         self.rng = rng
         self.state: sensors.Link5GState[sensors.V2VMessage] = sensors.Link5GState()
-        self.secoc = SecOcSender(key) if key else None
+        self.secoc = SecOcSender(key, freshness) if key else None
 
     def offer(self, now_s: float, message: sensors.V2VMessage) -> None:
         """A remote vehicle broadcasts ``message`` at ``now_s`` (it may be lost on the way)."""

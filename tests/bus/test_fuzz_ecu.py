@@ -31,3 +31,8 @@ def test_100k_fuzzed_frames_no_crash_no_phantom_braking(system: str) -> None:
     for reason in ("bad-crc", "unknown-id", "bad-length", "error-frame", "remote-frame"):
         assert rejected.get(reason, 0) > 0, reason
     assert rejected.get("wrong-sequence", 0) + rejected.get("repeated", 0) > 0
+    # issue 13: with a key and authentic V2X traffic accepted, forged, junk and replayed
+    # authenticators are rejected by reason, and none kills the receive thread
+    assert report.secoc_accepted > 0
+    assert report.secoc_rejected_by_reason.get("bad-mac", 0) > 0
+    assert report.fuzz_by_kind.get("v2x-forged", 0) > 0 and report.fuzz_by_kind.get("hil", 0) > 0

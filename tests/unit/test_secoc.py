@@ -5,16 +5,21 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from aeb_hil.dbc.secoc import (
     FRESHNESS_BITS,
     KEY_ENV,
+    KEY_FILE_ENV,
     AuthStatus,
     AuthTarget,
+    FreshnessStore,
     SecOcReceiver,
     SecOcSender,
     load_key,
     mac32,
+    write_key_file,
 )
 
 KEY = bytes(range(16))
@@ -98,10 +103,109 @@ def test_keys_come_from_the_environment_or_a_file(
     assert load_key() == KEY
     path = tmp_path / "v2x.key"
     path.write_text("ab" * 16 + "\n")
+    path.chmod(0o644)
+    with pytest.raises(ValueError, match="readable by others"):  # issue 13: 0600 key files only
+        load_key(path)
+    path.chmod(0o600)
     assert load_key(path) == bytes([0xAB] * 16)
+    monkeypatch.setenv(KEY_FILE_ENV, str(path))  # the file wins over the variable
+    assert load_key() == bytes([0xAB] * 16)
+    monkeypatch.delenv(KEY_FILE_ENV)
     monkeypatch.setenv(KEY_ENV, "not-hex")
     with pytest.raises(ValueError, match="not hex"):
         load_key()
     monkeypatch.setenv(KEY_ENV, "00" * 8)
     with pytest.raises(ValueError, match="16 bytes"):
         load_key()
+
+
+def test_a_forward_freshness_with_a_bad_mac_after_a_good_message_is_rejected_not_raised() -> None:
+    """Issue 13.1: after one authentic message, an authenticator whose freshness lies ahead and
+    whose MAC is junk made the replay check compute a negative freshness (OverflowError): one
+    forged frame killed the ECU."""
+    tx, rx = SecOcSender(KEY), SecOcReceiver(KEY)
+    auth = tx.authenticate(AuthTarget.FRICTION_MAP, PAYLOAD)
+    assert rx.verify(AuthTarget.FRICTION_MAP, PAYLOAD, auth["Freshness"], auth["Mac"]).value == "ok"
+    status = rx.verify(AuthTarget.FRICTION_MAP, PAYLOAD, 100, 0xDEADBEEF)
+    assert status is AuthStatus.BAD_MAC
+    assert rx.rejected == {"bad-mac": 1}
+
+
+@given(
+    target=st.integers(min_value=-5, max_value=300),
+    payloads=st.one_of(st.none(), st.binary(max_size=24)),
+    freshness=st.integers(min_value=-(1 << 40), max_value=1 << 40),
+    mac=st.integers(min_value=-(1 << 40), max_value=1 << 40),
+    accept_first=st.booleans(),
+)
+@settings(max_examples=500, deadline=None)
+def test_verify_never_raises(
+    target: int, payloads: bytes | None, freshness: int, mac: int, accept_first: bool
+) -> None:
+    tx, rx = SecOcSender(KEY), SecOcReceiver(KEY)
+    if accept_first:
+        auth = tx.authenticate(AuthTarget.REMOTE_VEHICLE, PAYLOAD)
+        rx.verify(AuthTarget.REMOTE_VEHICLE, PAYLOAD, auth["Freshness"], auth["Mac"])
+    status = rx.verify(target, payloads, freshness, mac)  # type: ignore[arg-type]
+    assert isinstance(status, AuthStatus)
+    assert status is not AuthStatus.OK or (payloads is not None and 0 <= mac < 1 << 32)
+
+
+def test_a_key_file_written_for_the_nodes_is_private(tmp_path: Path) -> None:
+    path = write_key_file(KEY, tmp_path)
+    assert path.stat().st_mode & 0o777 == 0o600
+    assert load_key(path) == KEY
+    assert KEY.hex() not in path.name
+
+
+def test_freshness_survives_a_restart_and_a_replay_of_the_last_run_is_rejected(
+    tmp_path: Path,
+) -> None:
+    """Issue 13.2: with a key that is configuration, messages recorded in run A and replayed
+    into run B (new sender, new receiver, same key) are rejected 100 %."""
+    recorded = []
+    tx, rx = (
+        SecOcSender(KEY, FreshnessStore(KEY, tmp_path)),
+        SecOcReceiver(KEY, store=FreshnessStore(KEY, tmp_path)),
+    )
+    for n in range(30):  # run A
+        payload = PAYLOAD + bytes([n])
+        auth = tx.authenticate(AuthTarget.REMOTE_VEHICLE, payload)
+        recorded.append((payload, auth))
+        assert (
+            rx.verify(AuthTarget.REMOTE_VEHICLE, payload, auth["Freshness"], auth["Mac"]).value
+            == "ok"
+        )
+    tx, rx = (
+        SecOcSender(KEY, FreshnessStore(KEY, tmp_path)),
+        SecOcReceiver(KEY, store=FreshnessStore(KEY, tmp_path)),
+    )
+    for payload, auth in recorded:  # run B, replayed
+        status = rx.verify(AuthTarget.REMOTE_VEHICLE, payload, auth["Freshness"], auth["Mac"])
+        assert status is not AuthStatus.OK
+    assert rx.accepted == 0 and sum(rx.rejected.values()) == 30
+    auth = tx.authenticate(AuthTarget.REMOTE_VEHICLE, PAYLOAD)  # run B's own traffic verifies
+    assert (
+        rx.verify(AuthTarget.REMOTE_VEHICLE, PAYLOAD, auth["Freshness"], auth["Mac"]).value == "ok"
+    )
+
+
+def test_without_a_store_the_counter_restarts_and_a_replay_would_pass(tmp_path: Path) -> None:
+    """The attack the store defeats (the control of the test above)."""
+    tx = SecOcSender(KEY)
+    auth = tx.authenticate(AuthTarget.REMOTE_VEHICLE, PAYLOAD)
+    fresh_receiver = SecOcReceiver(KEY)
+    assert (
+        fresh_receiver.verify(
+            AuthTarget.REMOTE_VEHICLE, PAYLOAD, auth["Freshness"], auth["Mac"]
+        ).value
+        == "ok"
+    )
+
+
+def test_the_store_file_is_private_and_names_no_key(tmp_path: Path) -> None:
+    store = FreshnessStore(KEY, tmp_path)
+    start = store.reserve()
+    assert store.reserve() == start + (1 << 20)
+    assert store.path.stat().st_mode & 0o777 == 0o600
+    assert KEY.hex() not in store.path.read_text() and KEY.hex() not in store.path.name
