@@ -5,7 +5,7 @@ no vcan0, it is the one below.
 
 Default transport: python-can-remote (``interface="remote"``, ``channel="ws://127.0.0.1:PORT/"``).
 The clients are the stock ``can_remote`` clients, so python-can's own tools work on the bench bus
-too (``python -m can.logger -i remote -c ws://127.0.0.1:54701/``). The broker is can_remote's
+too (``python -m can.logger -i remote -c ws://127.0.0.1:54701/TOKEN``). The broker is can_remote's
 ``RemoteServer`` run by this module (``python -m aeb_hil.bus.broker --port N``),
 always bound to 127.0.0.1, with one change: inside the broker each client is a
 :class:`HubBus`, a ``virtual`` bus whose fan-out holds the channel lock. Read from can_remote
@@ -24,6 +24,11 @@ benchmarks/transport.py:
   different receivers. ``HubBus`` holds the lock for the whole fan-out: one total order for all
   receivers, as on a real bus, and no receiver skipped;
 - loopback only: the broker binds 127.0.0.1 (can_remote's own default is 0.0.0.0);
+- hardened (issue 13): can_remote's web handler would serve any file by path traversal; ours
+  serves no file at all, refuses every request that carries an ``Origin`` header (a browser),
+  and lets a websocket join only with the broker's token as its path. The token is made per
+  broker (a private one per run, or ``hil bus``'s, kept in a 0600 file for tools started by
+  hand) and reaches the broker on its stdin;
 - not given: timestamps of received frames are the broker's ``time.time()`` when it fanned the
   frame out (the sender's timestamp is replaced, as the kernel does on vcan); there is no
   arbitration, error frames or bus-off; ``bus.send`` never blocks and never reports a full bus.
@@ -39,7 +44,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
+import hmac
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -60,7 +67,9 @@ from aeb_hil.bus.config import (
     _remote_port,
     broker_answers,
     broker_url,
+    read_shared_token,
     vcan_available,
+    write_shared_token,
 )
 from aeb_hil.bus.errors import HilError
 
@@ -69,6 +78,7 @@ BROKER_STOP_TIMEOUT_S = 3.0
 HUB_INTERFACE = "aeb-hil-hub"  # python-can interface (entry point), used inside the broker
 HUB_CHANNEL = "aeb-hil"
 READY_PREFIX = "READY "
+TOKEN_BYTES = 24
 
 
 # --- the broker ------------------------------------------------------------------------------
@@ -100,20 +110,62 @@ class HubBus(VirtualBus):
                     bus_queue.put(out)  # unbounded queue: never blocks, never drops
 
 
-def serve_broker(
-    port: int = DEFAULT_BROKER_PORT, *, on_ready: Callable[[int], None] | None = None
-) -> None:
-    """Run the can_remote broker on 127.0.0.1:``port`` (0 = a free port) until interrupted.
+def _hardened_server(port: int, token: str) -> Any:
+    """can_remote's server with our request handler: it serves no files at all (the stock one
+    has a path traversal: ``GET /../../proc/<pid>/environ``), refuses requests a browser makes
+    (an ``Origin`` header: a web page in a local browser must not reach the bus), and lets a
+    websocket join the bus only with the run's token as its path (``ws://127.0.0.1:P/TOKEN``).
+    A HEAD request is answered (``Server: python-can/...``) so that tools can tell a broker is
+    there, without joining."""
+    from can_remote.server import ClientRequestHandler, RemoteServer
 
-    ``on_ready(port)`` is called once the socket listens. SIGTERM stops it like Ctrl-C.
-    """
-    from can_remote.server import RemoteServer
+    class Handler(ClientRequestHandler):  # type: ignore[misc]
+        def do_GET(self) -> None:
+            if self.headers.get("Origin") is not None:
+                self.send_error(403, "requests from browsers are refused")
+                return
+            if self.headers.get("Upgrade", "").lower() != "websocket":
+                self.send_error(404)  # no file serving, whatever the path
+                return
+            given = self.path.strip("/").encode()
+            if not hmac.compare_digest(given, token.encode()):
+                self.send_error(403, "a bus token is required")
+                return
+            self.start_websocket()
 
-    # HubBus is python-can's interface HUB_INTERFACE through the package's ``can.interface``
-    # entry point (pyproject.toml): nothing in python-can is patched
+        def do_HEAD(self) -> None:
+            self.send_response(204)
+            self.end_headers()
+
+        def send_trace_webpage(self) -> None:
+            self.send_error(404)
+
     server = RemoteServer(
         LOOPBACK_HOST, port, interface=HUB_INTERFACE, channel=HUB_CHANNEL, ignore_config=True
     )
+    server.RequestHandlerClass = Handler
+    return server
+
+
+def new_token() -> str:
+    """An unguessable bus token (URL-safe)."""
+    return secrets.token_urlsafe(TOKEN_BYTES)
+
+
+def serve_broker(
+    port: int = DEFAULT_BROKER_PORT,
+    *,
+    token: str,
+    on_ready: Callable[[int], None] | None = None,
+) -> None:
+    """Run the hardened broker on 127.0.0.1:``port`` (0 = a free port) until interrupted; only
+    clients that present ``token`` join the bus.
+
+    ``on_ready(port)`` is called once the socket listens. SIGTERM stops it like Ctrl-C.
+    """
+    # HubBus is python-can's interface HUB_INTERFACE through the package's ``can.interface``
+    # entry point (pyproject.toml): nothing in python-can is patched
+    server = _hardened_server(port, token)
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
@@ -154,16 +206,19 @@ class BrokerProcess:
         port: int,
         proc: subprocess.Popen[bytes] | None = None,
         stderr: IO[bytes] | None = None,
+        token: str | None = None,
     ) -> None:
         self.port = port
         self.proc = proc
+        self.token = token
         self._stderr = stderr
         if proc is not None:
             _LIVE_BROKERS.add(self)
 
     @property
     def url(self) -> str:
-        return broker_url(self.port)
+        """The URL clients open, with the bus token."""
+        return broker_url(self.port, self.token)
 
     @property
     def owned(self) -> bool:
@@ -174,8 +229,15 @@ class BrokerProcess:
         return self.proc is not None and self.proc.poll() is None
 
     @classmethod
-    def start(cls, port: int = 0, timeout_s: float = BROKER_START_TIMEOUT_S) -> BrokerProcess:
-        """Start ``python -m aeb_hil.bus.broker --port PORT``; wait until it listens."""
+    def start(
+        cls,
+        port: int = 0,
+        timeout_s: float = BROKER_START_TIMEOUT_S,
+        token: str | None = None,
+    ) -> BrokerProcess:
+        """Start ``python -m aeb_hil.bus.broker --port PORT``; wait until it listens. The token
+        (a new one by default) goes to it on its stdin, never on a command line."""
+        token = token or new_token()
         stderr = tempfile.TemporaryFile()
         argv = [sys.executable, "-m", "aeb_hil.bus.broker", "--port", str(port)]
         try:
@@ -189,7 +251,12 @@ class BrokerProcess:
         except OSError as exc:
             stderr.close()
             raise HilError(f"cannot start the bus broker: {exc}") from None
-        assert proc.stdout is not None
+        assert proc.stdout is not None and proc.stdin is not None
+        try:
+            proc.stdin.write(token.encode("ascii") + b"\n")
+            proc.stdin.flush()
+        except OSError:
+            pass
         line = _read_line(proc.stdout, timeout_s)
         if not line.startswith(READY_PREFIX):
             _kill(proc)
@@ -200,7 +267,7 @@ class BrokerProcess:
                 lines[-1].removeprefix("error: ") if lines else f"no answer within {timeout_s:g} s"
             )
             raise HilError(f"cannot start the bus broker on {LOOPBACK_HOST}:{port}: {why}")
-        return cls(int(line[len(READY_PREFIX) :]), proc, stderr)
+        return cls(int(line[len(READY_PREFIX) :]), proc, stderr, token)
 
     def stop(self, timeout_s: float = BROKER_STOP_TIMEOUT_S) -> None:
         """Stop an owned broker (close its stdin, then SIGTERM, then SIGKILL)."""
@@ -254,6 +321,14 @@ def _kill(proc: subprocess.Popen[bytes]) -> None:
             continue
 
 
+def _known_token(port: int) -> str | None:
+    """The token of the broker on ``port``: ours if we started it, else the shared one."""
+    for broker in _LIVE_BROKERS:
+        if broker.port == port and broker.running:
+            return broker.token
+    return read_shared_token(port)
+
+
 def ensure_broker(port: int | None = None) -> tuple[str, BrokerProcess]:
     """A broker to use: ``port`` None = :data:`DEFAULT_BROKER_PORT`, 0 = a new one on a free port.
 
@@ -263,15 +338,18 @@ def ensure_broker(port: int | None = None) -> tuple[str, BrokerProcess]:
     if port is None:
         port = DEFAULT_BROKER_PORT
     if port and broker_answers(port):
-        reused = BrokerProcess(port)
+        reused = BrokerProcess(port, token=_known_token(port))
         return reused.url, reused
     try:
         broker = BrokerProcess.start(port)
     except HilError:
         if port and broker_answers(port):  # another process started one meanwhile
-            reused = BrokerProcess(port)
+            reused = BrokerProcess(port, token=_known_token(port))
             return reused.url, reused
         raise
+    if port:  # a shared port: tools started by hand find the token there
+        assert broker.token is not None
+        write_shared_token(port, broker.token)
     return broker.url, broker
 
 
@@ -319,6 +397,10 @@ def _broker_main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m aeb_hil.bus.broker")
     parser.add_argument("--port", type=int, default=DEFAULT_BROKER_PORT)
     args = parser.parse_args(argv)
+    token = _read_token_line()
+    if not token:
+        print("error: no bus token on stdin", file=sys.stderr)  # noqa: T201
+        return 1
 
     def ready(port: int) -> None:
         sys.stdout.write(f"{READY_PREFIX}{port}\n")
@@ -335,11 +417,22 @@ def _broker_main(argv: Sequence[str] | None = None) -> int:
         os.kill(os.getpid(), signal.SIGTERM)
 
     try:
-        serve_broker(args.port, on_ready=ready)
+        serve_broker(args.port, token=token, on_ready=ready)
     except OSError as exc:
         print(f"error: cannot listen on {LOOPBACK_HOST}:{args.port}: {exc}", file=sys.stderr)  # noqa: T201
         return 1
     return 0
+
+
+def _read_token_line() -> str:
+    """The first line of stdin, read from the raw descriptor (the watcher thread reads on)."""
+    data = b""
+    while not data.endswith(b"\n"):
+        chunk = os.read(0, 1)
+        if not chunk:
+            break
+        data += chunk
+    return data.decode("ascii", errors="replace").strip()
 
 
 if __name__ == "__main__":

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import http.client
+import os
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -62,15 +64,47 @@ def vcan_available(name: str = VCAN_CHANNEL, sys_net: Path | None = None) -> boo
     return ((sys_net or SYS_CLASS_NET) / name).exists()
 
 
-def broker_url(port: int, host: str = LOOPBACK_HOST) -> str:
-    return f"ws://{host}:{port}/"
+def broker_url(port: int, token: str | None = None, host: str = LOOPBACK_HOST) -> str:
+    """``ws://127.0.0.1:PORT/TOKEN``: a client joins the broker's bus only with its token."""
+    return f"ws://{host}:{port}/{token or ''}"
+
+
+def _runtime_dir() -> Path:
+    base = os.environ.get("XDG_RUNTIME_DIR")
+    path = (
+        Path(base) / "aeb-hil" if base else Path(tempfile.gettempdir()) / f"aeb-hil-{os.getuid()}"
+    )
+    path.mkdir(mode=0o700, parents=True, exist_ok=True)
+    return path
+
+
+def shared_token_path(port: int) -> Path:
+    """Where the token of the shared broker on ``port`` (``hil bus``) is kept (0600)."""
+    return _runtime_dir() / f"bus-{port}.token"
+
+
+def read_shared_token(port: int) -> str | None:
+    try:
+        return shared_token_path(port).read_text().strip() or None
+    except OSError:
+        return None
+
+
+def write_shared_token(port: int, token: str) -> Path:
+    path = shared_token_path(port)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as out:
+        out.write(token + "\n")
+    return path
 
 
 def default_bus_config(*, broker_port: int = DEFAULT_BROKER_PORT) -> BusConfig:
-    """The bus with nothing chosen: ``socketcan``/``vcan0`` if it exists, else the local broker."""
+    """The bus with nothing chosen: ``socketcan``/``vcan0`` if it exists, else the local broker
+    (``hil bus``; its token is read from :func:`shared_token_path`)."""
     if vcan_available():
         return BusConfig({"interface": "socketcan", "channel": VCAN_CHANNEL}, origin="default")
-    return BusConfig({"interface": "remote", "channel": broker_url(broker_port)}, origin="default")
+    url = broker_url(broker_port, read_shared_token(broker_port))
+    return BusConfig({"interface": "remote", "channel": url}, origin="default")
 
 
 def _given_from_args(args: argparse.Namespace | None) -> dict[str, Any]:
@@ -159,6 +193,13 @@ def open_bus(config: Mapping[str, Any] | None = None, **overrides: Any) -> can.B
         )
     try:
         return can.Bus(channel=channel, interface=interface, ignore_config=True, **cfg)
+    except AssertionError as exc:  # can_remote: the broker did not accept the websocket
+        if port is not None and "status" in str(exc):
+            raise HilError(
+                f"cannot open bus {where}: the broker refused it: a broker's URL carries its "
+                "bus token (`hil bus --status` shows the shared one)"
+            ) from exc
+        raise HilError(f"cannot open bus {where}: {exc or type(exc).__name__}") from exc
     except Exception as exc:  # every backend raises its own types (CanError, OSError, assert...)
         text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise HilError(f"cannot open bus {where}: {text}") from exc

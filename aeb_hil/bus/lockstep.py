@@ -85,8 +85,11 @@ class LockstepMaster:
         self.on_foreign = on_foreign
         self.tap = tap
         self._done_id = codec.frame_id("HIL_TickDone")
+        self._answered_steps: set[int] = set()  # steps every place has answered (not 0)
+        self._last_tick = 0
 
     def _send_tick(self, step: int) -> None:
+        self._last_tick = max(self._last_tick, step)
         now_ns = step * STEP_NS
         msg = self.codec.encode(
             "HIL_Tick", {"Step": step, "RunId": self.run_id}, timestamp=ns_to_s(now_ns)
@@ -95,24 +98,35 @@ class LockstepMaster:
         if self.tap is not None:
             self.tap(msg, now_ns)
 
+    def _foreign(self, text: str) -> None:
+        if self.on_foreign is not None:
+            self.on_foreign(text)
+
     def _answered(self, msg: can.Message, step: int, waiting: list[frozenset[int]]) -> None:
         frame = self.codec.decode(msg)
         if frame is None or not frame.fresh:
             return
         node = int(frame.signals["NodeId"])
+        answered = int(frame.signals["Step"])
         if int(frame.signals["RunId"]) != self.run_id:
-            if self.on_foreign is not None:
-                self.on_foreign(
-                    f"HIL_TickDone of another run (RunId {frame.signals['RunId']}, this run "
-                    f"{self.run_id}) from node {node}"
-                )
+            self._foreign(
+                f"HIL_TickDone of another run (RunId {frame.signals['RunId']}, this run "
+                f"{self.run_id}) from node {node}"
+            )
             return
-        if int(frame.signals["Step"]) != step:
+        if answered > self._last_tick or (answered and answered in self._answered_steps):
+            # an answer to a tick not sent yet, or a second one: another sender of HIL_TickDone
+            self._foreign(f"a HIL_TickDone({answered}) that no node owed: a second sender")
+            return
+        if answered != step:
             return
         for place in waiting:
             if node in place:
                 waiting.remove(place)
+                if not waiting and step:
+                    self._answered_steps.add(step)
                 return
+        self._foreign(f"HIL_TickDone({answered}) from node {node}, which is not a lockstep node")
 
     def _wait_done(self, step: int, timeout_s: float) -> None:
         """Handle frames until every place has answered ``HIL_TickDone(step)``."""
@@ -159,6 +173,50 @@ class LockstepMaster:
         self._wait_done(step, self.tick_timeout_s)
 
 
+class _Follower:
+    """The node's side of one run: the run's RunId (from the handshake) and its last step."""
+
+    def __init__(self, node: Any, bus: can.BusABC, codec: Codec, schedule: Schedule, node_id: int):
+        self.node, self.bus, self.codec, self.schedule = node, bus, codec, schedule
+        self.node_id = int(node_id)
+        self.pending: list[can.Message] = []
+        self.last_step = 0
+        self.run_id: int | None = None
+
+    def on_tick(self, msg: can.Message) -> None:
+        tick = self.codec.decode(msg)
+        if tick is None or not tick.fresh:
+            return
+        step, rid = int(tick.signals["Step"]), int(tick.signals["RunId"])
+        if step == 0 and self.last_step == 0:
+            self.run_id = rid  # the handshake (repeated until answered) names the run
+        elif rid != self.run_id or step not in (
+            self.last_step,
+            self.last_step + self.schedule.tick_period_steps,
+        ):
+            return  # not this run's clock: no work, no answer
+        if step > self.last_step:
+            now_ns = step * STEP_NS
+            for frame in self.pending:
+                self.node.receive(frame, now_ns)
+            self.pending.clear()
+            if self.schedule.tick_due(step):
+                self.node.tick(now_ns)
+            self.last_step = step
+        self.bus.send(
+            self.codec.encode("HIL_TickDone", {"Step": step, "NodeId": self.node_id, "RunId": rid})
+        )
+
+    def stop_requested(self, msg: can.Message) -> bool:
+        ctl = self.codec.decode(msg)
+        return (
+            ctl is not None
+            and ctl.fresh
+            and ctl.signals.get("Command") in STOP_COMMANDS
+            and int(ctl.signals.get("RunId", -1)) == self.run_id
+        )
+
+
 def serve(
     node: Any,
     bus: can.BusABC,
@@ -171,40 +229,27 @@ def serve(
     """A node's end: answer every ``HIL_Tick(k)`` with ``HIL_TickDone(k)`` after the work due at
     ``k``; until ``stop`` is set or ``HIL_RunControl`` says Stop/Shutdown. Returns 0.
 
-    ``node`` has ``receive(msg, now_ns)`` (store) and ``tick(now_ns)`` (compute and send)."""
+    ``node`` has ``receive(msg, now_ns)`` (store) and ``tick(now_ns)`` (compute and send).
+
+    Only the run's own time moves it on: the handshake's ``RunId`` is the run's; a tick of
+    another ``RunId``, or whose ``Step`` is not the next tick (one tick period on), does no work
+    and gets no answer (a forged ``HIL_Tick`` cannot freeze or jump the node's clock; the plant
+    reports the foreign sender). Run control is obeyed only with the run's ``RunId``.
+    """
     tick_id = codec.frame_id("HIL_Tick")
     control_id = codec.frame_id("HIL_RunControl")
-    pending: list[can.Message] = []
-    last_step = 0
+    follower = _Follower(node, bus, codec, schedule, node_id)
     while not stop.is_set():
         msg = bus.recv(timeout=SERVE_POLL_S)
         if msg is None:
             continue
         if msg.is_extended_id:
-            pending.append(msg)
+            follower.pending.append(msg)
         elif msg.arbitration_id == tick_id:
-            tick = codec.decode(msg)
-            if tick is None or not tick.fresh:
-                continue
-            step = int(tick.signals["Step"])
-            if step > last_step:
-                now_ns = step * STEP_NS
-                for frame in pending:
-                    node.receive(frame, now_ns)
-                pending.clear()
-                if schedule.tick_due(step):
-                    node.tick(now_ns)
-                last_step = step
-            bus.send(
-                codec.encode(
-                    "HIL_TickDone",
-                    {"Step": step, "NodeId": int(node_id), "RunId": tick.signals["RunId"]},
-                )
-            )
+            follower.on_tick(msg)
         elif msg.arbitration_id == control_id:
-            ctl = codec.decode(msg)
-            if ctl is not None and ctl.fresh and ctl.signals.get("Command") in STOP_COMMANDS:
+            if follower.stop_requested(msg):
                 return 0
         else:
-            pending.append(msg)
+            follower.pending.append(msg)
     return 0

@@ -10,14 +10,16 @@ import tempfile
 import time
 from pathlib import Path
 
-from aeb_hil.bus.broker import BROKER_STOP_TIMEOUT_S, serve_broker
+from aeb_hil.bus.broker import BROKER_STOP_TIMEOUT_S, new_token, serve_broker
 from aeb_hil.bus.config import (
     DEFAULT_BROKER_PORT,
     LOOPBACK_HOST,
     broker_answers,
     broker_url,
     bus_config_from_args,
+    read_shared_token,
     vcan_available,
+    write_shared_token,
 )
 from aeb_hil.bus.errors import HilError
 
@@ -52,16 +54,20 @@ def cmd_bus(args: argparse.Namespace) -> int:
     if args.stop:
         return _bus_stop(args.port)
     if broker_answers(args.port):
-        raise HilError(f"a bus broker already answers at {broker_url(args.port)}")
+        raise HilError(f"a bus broker already answers on port {args.port} (`hil bus --status`)")
     pidfile = _pidfile(args.port)
+    token = new_token()
 
     def ready(port: int) -> None:
         pidfile.write_text(f"{os.getpid()}\n")
-        print(f"bus broker on {broker_url(port)} (loopback only); Ctrl-C stops", flush=True)
-        print(f"  other tools: -i remote -c {broker_url(port)}", flush=True)
+        token_file = write_shared_token(port, token)
+        url = broker_url(port, token)
+        print(f"bus broker on {url} (loopback only; the path is the bus token); Ctrl-C stops")
+        print(f"  other tools: -i remote -c {url}")
+        print(f"  the token is also in {token_file} (mode 0600)", flush=True)
 
     try:
-        serve_broker(args.port, on_ready=ready)
+        serve_broker(args.port, token=token, on_ready=ready)
     except OSError as exc:
         raise HilError(f"cannot listen on {LOOPBACK_HOST}:{args.port}: {exc.strerror}") from None
     finally:
@@ -76,7 +82,9 @@ def _bus_status(port: int) -> int:
     print(f"bus: {config.describe()}")
     print(f"vcan0: {'present' if vcan_available() else 'absent (no SocketCAN vcan0)'}")
     state = "answering" if broker_answers(port) else "not running"
-    print(f"broker {broker_url(port)}: {state}")
+    token = read_shared_token(port)
+    shown = broker_url(port, token) if token else f"{broker_url(port)} (token unknown)"
+    print(f"broker {shown}: {state}")
     return 0
 
 

@@ -175,14 +175,15 @@ def test_lockstep_accepts_the_dut_as_ecu_or_dut_and_only_this_run(buses) -> None
         step = int(dut.decode(msg).signals["Step"])  # type: ignore[union-attr]
         dut_bus.send(dut.encode("HIL_TickDone", {"Step": step, "NodeId": node_id, "RunId": run_id}))
 
-    for node_id in (1, 3):
+    for step, node_id in ((10, 1), (20, 3)):  # each step is answered once (issue 13)
         responder = threading.Thread(target=answer, args=(node_id, 77))
         responder.start()
-        master.exchange(10)
+        master.exchange(step)
         responder.join()
+    assert not foreign
     responder = threading.Thread(target=answer, args=(3, 5))
     responder.start()
     with pytest.raises(LockstepError, match="no HIL_TickDone"):
-        master.exchange(20)
+        master.exchange(30)
     responder.join()
     assert foreign and "another run" in foreign[0]

@@ -10,6 +10,7 @@ so "no echo" is checked exactly, not by waiting.
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
 import socket
@@ -22,7 +23,8 @@ from pathlib import Path
 import pytest
 
 from aeb_hil.bus.broker import BrokerProcess, ensure_broker, session_env
-from aeb_hil.bus.config import broker_answers
+from aeb_hil.bus.config import broker_answers, open_bus
+from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.cli import main
 
 FRAMES = 1000
@@ -156,7 +158,10 @@ def test_hil_bus_runs_in_the_foreground_until_stopped(capsys: pytest.CaptureFixt
         assert line.startswith(f"bus broker on ws://127.0.0.1:{port}/"), line
         assert broker_answers(port)
         assert main(["bus", "--status", "--port", str(port)]) == 0
-        assert f"broker ws://127.0.0.1:{port}/: answering" in capsys.readouterr().out
+        status = capsys.readouterr().out
+        token = line.split(f"ws://127.0.0.1:{port}/")[1].split()[0]
+        assert len(token) >= 32  # the bus token (issue 13)
+        assert f"broker ws://127.0.0.1:{port}/{token}: answering" in status
         assert main(["bus", "--port", str(port)]) == 1  # a second one on the same port
         assert "already answers" in capsys.readouterr().err
         assert main(["bus", "--stop", "--port", str(port)]) == 0
@@ -168,3 +173,46 @@ def test_hil_bus_runs_in_the_foreground_until_stopped(capsys: pytest.CaptureFixt
     assert proc.returncode == 0, err
     assert "bus broker stopped" in out
     assert not broker_answers(port)
+
+
+# --- issue 13: the broker serves no files, refuses browsers and clients without the token -------
+def _http(port: int, path: str, headers: dict[str, str] | None = None) -> tuple[int, bytes]:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    try:
+        conn.request("GET", path, headers=headers or {})
+        response = conn.getresponse()
+        return response.status, response.read()
+    finally:
+        conn.close()
+
+
+WS_HEADERS = {
+    "Upgrade": "websocket",
+    "Connection": "Upgrade",
+    "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==",
+    "Sec-WebSocket-Version": "13",
+}
+
+
+def test_the_broker_serves_no_file_not_even_by_path_traversal() -> None:
+    with BrokerProcess.start() as broker:
+        for path in ("/", "/index.html", "/../../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd"):
+            status, body = _http(broker.port, path)
+            assert status == 404, path
+            assert b"root:" not in body
+
+
+def test_the_broker_refuses_browsers_and_clients_without_the_token() -> None:
+    with BrokerProcess.start() as broker:
+        assert broker.token
+        status, _ = _http(broker.port, "/", WS_HEADERS)
+        assert status == 403  # no token
+        status, _ = _http(broker.port, "/" + "x" * len(broker.token), WS_HEADERS)
+        assert status == 403  # a wrong one
+        origin = {**WS_HEADERS, "Origin": "http://evil.example"}
+        status, _ = _http(broker.port, "/" + broker.token, origin)
+        assert status == 403  # a web page in a local browser, even with the right token
+        with pytest.raises(HilError, match="refused"):
+            open_bus({"interface": "remote", "channel": f"ws://127.0.0.1:{broker.port}/"})
+        with open_bus({"interface": "remote", "channel": broker.url}) as bus:
+            assert "aeb-hil" in bus.channel_info

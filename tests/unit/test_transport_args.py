@@ -198,7 +198,9 @@ def test_ensure_broker_starts_and_reuses() -> None:
     url, first = ensure_broker(0)
     try:
         assert first.owned and broker_answers(first.port)
-        assert url == f"ws://127.0.0.1:{first.port}/"
+        # the URL carries the broker's unguessable token (issue 13)
+        assert first.token and len(first.token) >= 32
+        assert url == f"ws://127.0.0.1:{first.port}/{first.token}"
         again_url, again = ensure_broker(first.port)
         assert again_url == url and not again.owned
         again.stop()  # a reused broker is not ours to stop
