@@ -81,6 +81,11 @@
 #define AEB_HOLD_TIME_S 2.0           /* assumption (emulator): standstill hold duration */
 #define AEB_HOLD_PEDAL_CMD 0.3        /* assumption (emulator): pedal held at standstill */
 #define AEB_TIME_EPS_S 1e-9           /* float tolerance on accumulated tick times */
+/* Release (emulator RadarAebParams.release_after_s, EcuParams.path_half_width_m): braking ends
+ * when no object has moved across the ego's path, towards it or on it (|dy| <= the half
+ * width), for this long: a ghost or forged object stops costing speed once its frames end. */
+#define AEB_RELEASE_AFTER_S 0.05
+#define AEB_PATH_HALF_WIDTH_M 2.5
 
 /* --- brake pedal command (feed-forward only) ---------------------------------------------- */
 /* pedal = decel / AEB_DECEL_PER_UNIT_PEDAL_MPS2, clipped to [0, 1] (lead's brief). No
@@ -92,6 +97,10 @@
 #define AEB_TIMEOUT_CYCLES 3          /* an input is stale after 3 of its DBC periods */
 #define AEB_MAX_COUNTER_DELTA 3       /* aeb_hil/dbc/codec.py: delta 2..3 = OK_SOME_LOST, more = bad */
 #define AEB_E2E_FAULT_HOLD_S 0.5      /* FaultFlags.E2E stays set this long (emulator node) */
+/* A radar object reaches the logic only while its slot was updated this recently (emulator
+ * TrackerParams.use_within_s: one 50 ms radar cycle plus jitter); the slot stays "alive" for
+ * the sensor's fault flag for the usual AEB_TIMEOUT_CYCLES. */
+#define AEB_OBJECT_USE_WITHIN_US 70000
 
 /* FaultFlags bits: DBC comment of AEB_Status.FaultFlags ("Bit 0 speed, 1 IMU, 2 radar,
  * 3 GNSS, 4 V2X, 5 tyre, 6 E2E"); a comment, not a VAL_ table, hence spelled out here. */

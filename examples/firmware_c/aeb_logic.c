@@ -40,6 +40,7 @@ void aeb_logic_init(aeb_state_t *state)
     state->start_speed_mps = 0.0;
     state->hold_elapsed_s = 0.0;
     state->throttle_cut = false;
+    state->absent_s = 0.0;
 }
 
 /* --- activation criteria (paper, "Current System Architecture") --------------------------- */
@@ -140,6 +141,29 @@ bool aeb_min_ttc(const aeb_radar_object_t *objects, size_t n, double ego_speed_m
         *ttc_s = best;
     }
     return found;
+}
+
+/* The target part of the activation criteria (orthogonal path, lateral speed) for an object that
+ * has not yet cleared the ego's path; the ego's own speed is not asked (it falls while braking).
+ * Emulator: ecu.radar_threat_present. */
+bool aeb_threat_present(const aeb_radar_object_t *objects, size_t n, double ego_speed_mps)
+{
+    for (size_t i = 0; i < n; ++i) {
+        const aeb_radar_object_t *obj = &objects[i];
+        const double vx_abs = obj->vx_rel_mps + ego_speed_mps;
+        const double vy_abs = obj->vy_rel_mps;
+        if (!isfinite(vx_abs) || !isfinite(vy_abs) || !isfinite(obj->dy_m)) {
+            continue;
+        }
+        const double angle_deg = fabs(atan2(vy_abs, vx_abs)) * 180.0 / k_pi;
+        const bool crossing = angle_deg > AEB_PATH_ANGLE_MIN_DEG &&
+                              angle_deg < AEB_PATH_ANGLE_MAX_DEG && fabs(vy_abs) > AEB_VY_MIN_MPS;
+        const bool towards_or_on = obj->dy_m * vy_abs < 0.0 || fabs(obj->dy_m) <= AEB_PATH_HALF_WIDTH_M;
+        if (crossing && towards_or_on) {
+            return true;
+        }
+    }
+    return false;
 }
 
 /* --- staged braking state machine (paper, figure "Scheme of Commercial AEB Logic") -------- */
@@ -250,15 +274,25 @@ void aeb_logic_step(aeb_state_t *state, const aeb_inputs_t *in, double dt_s, aeb
         }
         break;
     case STATE_BRAKING:
-        /* held until standstill even if the TTC is lost */
+        /* held until standstill even if the TTC is lost, unless the threat itself is gone */
         state->brake_time_s += dt_s;
         if (speed < AEB_STANDSTILL_SPEED_MPS) {
             state->mode = STATE_HOLD;
             state->hold_elapsed_s = 0.0;
             set_hold(out);
-        } else {
-            set_braking(state, speed, out);
+            break;
         }
+        if (aeb_threat_present(in->objects, in->n_objects, speed)) {
+            state->absent_s = 0.0;
+        } else {
+            state->absent_s += dt_s;
+            if (state->absent_s + AEB_TIME_EPS_S >= AEB_RELEASE_AFTER_S) {
+                aeb_logic_init(state); /* back to STANDBY, throttle cut released */
+                set_idle(out, STATE_STANDBY, false);
+                break;
+            }
+        }
+        set_braking(state, speed, out);
         break;
     default: /* STANDBY, WARNING, or FAULT with good inputs again */
         if (state->mode == STATE_FAULT) {

@@ -29,7 +29,7 @@ typedef struct {
 typedef struct {
     bool speed_ok;        /* ego speed fresh, E2E-valid and SpeedValid */
     double ego_speed_mps; /* read only when speed_ok */
-    bool radar_ok;        /* every radar sensor delivers fresh frames */
+    bool radar_ok;        /* at least one radar sensor delivers fresh frames (degraded: flag) */
     size_t n_objects;     /* fresh slots with ObjValid = 1 */
     aeb_radar_object_t objects[AEB_MAX_OBJECTS];
     uint8_t fault_flags;  /* FaultFlags bits found by the bus shell (stale inputs, E2E) */
@@ -41,6 +41,7 @@ typedef struct {
     double start_speed_mps; /* ego speed when braking started (stage if FROM_START_SPEED) */
     double hold_elapsed_s;  /* time spent in HOLD */
     bool throttle_cut;      /* latched when braking starts, released back in STANDBY */
+    double absent_s;        /* BRAKING: how long no object has crossed the ego's path */
 } aeb_state_t;
 
 typedef struct {
@@ -72,6 +73,9 @@ double aeb_delta_s(double ego_speed_mps);
 
 /* Crossing-point TTC of one radar object (eq. 5.7-5.11); false = no conflict. */
 bool aeb_radar_ttc(const aeb_radar_object_t *object, double ego_speed_mps, double *ttc_s);
+
+/* Some object still moves across the ego's path, towards it or on it (the release rule). */
+bool aeb_threat_present(const aeb_radar_object_t *objects, size_t n, double ego_speed_mps);
 
 /* Smallest TTC over the objects that meet the activation criteria; false = none. */
 bool aeb_min_ttc(const aeb_radar_object_t *objects, size_t n, double ego_speed_mps,

@@ -239,12 +239,14 @@ static void snapshot(const aeb_node_t *node, int64_t now_us, aeb_inputs_t *in)
             continue; /* a stale slot holds no object */
         }
         alive[k_rx[i].sensor] = true;
-        if (node->rx[i].flag && in->n_objects < AEB_MAX_OBJECTS) {
+        const bool recent = now_us - node->rx[i].rx_us <= AEB_OBJECT_USE_WITHIN_US;
+        if (node->rx[i].flag && recent && in->n_objects < AEB_MAX_OBJECTS) {
             in->objects[in->n_objects++] = node->rx[i].object;
         }
     }
-    in->radar_ok = alive[0] && alive[1] && alive[2];
-    if (!in->radar_ok) {
+    /* degraded, not off: the function runs on the radars left and the flag reports the loss */
+    in->radar_ok = alive[0] || alive[1] || alive[2];
+    if (!(alive[0] && alive[1] && alive[2])) {
         flags |= AEB_FAULT_RADAR;
     }
     if (node->e2e_error_seen &&

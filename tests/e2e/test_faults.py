@@ -102,3 +102,16 @@ def test_kill_needs_separate_processes() -> None:
         run(Scenario(mode="inprocess"), kill="ecu@1")
     with pytest.raises(HilError, match="NODE@SECONDS"):
         run(Scenario(mode="lockstep"), kill="gateway@x")
+
+
+def test_with_one_radar_out_the_others_still_serve() -> None:
+    """Issue 13.7: losing a radar degrades the radar AEB (reported), it does not switch it off.
+    60/60 km/h open field: without the front radar the corner radar still avoids the crash;
+    without the right one, the front radar sees the target from the right only 4 m out, too
+    late at 60 km/h (physics: the LRR's +-15 deg), but the function brakes."""
+    from aeb_hil.hil_runner.sim import run
+
+    front = run(Scenario(system="radar", field="open", radar_dropout="front")).record
+    assert front["verdict"] == "PASS" and "radar" in front["ecu_fault_flags"]
+    right = run(Scenario(system="radar", field="open", radar_dropout="right")).record
+    assert right["aeb_activated"] and "radar" in right["ecu_fault_flags"]

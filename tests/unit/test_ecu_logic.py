@@ -177,10 +177,23 @@ def test_stale_radar_during_braking_releases() -> None:
     state = initial_state(params)
     state, out = step(state, scene_inputs(0, 11.0, 11.0, 12.0), params, DT)
     assert out.state == AebState.BRAKING
-    stale = scene_inputs(1, 11.0, 11.0, 12.0, fault_flags=int(FaultFlag.RADAR))
+    # every radar stale (the node saw none of them: radar_available False)
+    stale = scene_inputs(
+        1, 11.0, 11.0, 12.0, fault_flags=int(FaultFlag.RADAR), radar_available=False
+    )
     state, out = step(state, stale, params, DT)
     assert out.state == AebState.FAULT and out.decel_request_mps2 == 0.0
     assert not out.throttle_cut and out.fault_flags & FaultFlag.RADAR
+
+
+def test_one_radar_out_degrades_the_radar_function_it_does_not_switch_it_off() -> None:
+    """Issue 13.7: the RADAR flag with other radars still reporting: braking goes on, the
+    degradation is reported."""
+    params = EcuParams(system=ActiveSystem.RADAR)
+    state = initial_state(params)
+    degraded = scene_inputs(0, 11.0, 11.0, 12.0, fault_flags=int(FaultFlag.RADAR))
+    state, out = step(state, degraded, params, DT)
+    assert out.state == AebState.BRAKING and out.fault_flags & FaultFlag.RADAR
 
 
 def test_type_a_degrades_without_gnss_and_faults_without_anything() -> None:

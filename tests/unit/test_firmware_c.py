@@ -81,6 +81,7 @@ TIMEOUT_CYCLES = _config_value("AEB_TIMEOUT_CYCLES")
 VY_MIN_MPS = _config_value("AEB_VY_MIN_MPS")
 FAULT_SPEED = int(_config_value("AEB_FAULT_SPEED"))
 FAULT_E2E = int(_config_value("AEB_FAULT_E2E"))
+FAULT_RADAR = int(_config_value("AEB_FAULT_RADAR"))
 
 
 # --- build -------------------------------------------------------------------------------------
@@ -359,6 +360,10 @@ def test_collision_course_warns_then_brakes_just_under_the_ttc_threshold(firmwar
     t_brake = run.first(braking)
     assert t_warn is not None and t_brake is not None
     assert t_warn < t_brake
+    # released once the target (front at the crossing point at ego_ttr_s, 8.3 m/s) is more than
+    # AEB_PATH_HALF_WIDTH_M past the ego's line: about 0.3 s after ego_ttr_s, not before
+    t_release = next(t for t, s in run.brake if t > t_brake and not braking(s))
+    assert sc.ego_ttr_s < t_release < sc.ego_ttr_s + 0.5
     # first braking at the first radar update with TTC < 1.5 s: true TTC just under 1.5 s
     # (radar objects every 50 ms and quantised to 0.1 m, 0.1 m/s)
     assert TTC_BRAKE_S - 0.07 < sc.true_ttc_s(t_brake) <= TTC_BRAKE_S + 0.02
@@ -382,13 +387,15 @@ def test_collision_course_warns_then_brakes_just_under_the_ttc_threshold(firmwar
                 1,
                 0,
             )
-        else:  # held (open loop: the ego never slows down)
+        elif t < t_release:  # held (open loop: the ego never slows down) ...
             assert s["AebState"] == STATE["Braking"]
             assert (s["BrakeRequestActive"], s["ThrottleCut"], s["WarningRequest"]) == (1, 1, 1)
             assert s["ActiveSystem"] == SYSTEM_RADAR
+        else:  # ... until the target has crossed the ego's path and left it (the release rule)
+            assert (s["AebState"], s["BrakeRequestActive"]) == (STATE["Standby"], 0)
     for t, s in run.status:
         assert s["ConfiguredSystem"] == CONFIGURED_RADAR
-        assert s["AebTrigger"] == (TRIGGER_TTC_RADAR if t >= t_brake else 0)
+        assert s["AebTrigger"] == (TRIGGER_TTC_RADAR if t_brake <= t < t_release else 0)
         assert s["FaultFlags"] == 0
     assert run.stat("bad-crc") == 0 and run.stat("ignored") == 0
 
@@ -554,6 +561,23 @@ def test_activation_criteria(
 
 
 # --- stale and corrupted inputs ------------------------------------------------------------------
+@pytest.mark.parametrize(("lost", "brakes"), [("RadarL", True), ("RadarR", False)])
+def test_one_radar_out_degrades_the_function_it_does_not_switch_it_off(
+    firmware: Path, lost: str, brakes: bool
+) -> None:
+    """Issue 13.7: with the left radar's frames gone the right one still sees the target and the
+    firmware brakes, with FaultFlags.RADAR set; with the right one gone nothing sees this target
+    (the scenario puts it in the right radar's slot only), so no braking, and no Fault either."""
+
+    def drop(t_us: int, name: str, msg: can.Message) -> list[Frame]:
+        return [] if name.startswith(lost) else [(t_us, msg)]
+
+    run = run_firmware(firmware, make_log(Scenario(), Codec(), drop))
+    assert (run.first(braking) is not None) is brakes
+    assert all(s["AebState"] != STATE["Fault"] for _, s in run.brake)
+    assert all(s["FaultFlags"] & FAULT_RADAR for t, s in run.status if t > 0.2)
+
+
 def test_fault_and_no_braking_when_speed_frames_stop(firmware: Path) -> None:
     speed_until_s = 1.0
     run = run_firmware(firmware, make_log(Scenario(speed_until_s=speed_until_s), Codec()))

@@ -48,7 +48,12 @@ from aeb_hil.dbc.enums import (
     FaultFlag,
     RadarSensor,
 )
-from aeb_hil.ecu_emulator.logic.activation import ActivationParams, activation_criteria_met
+from aeb_hil.ecu_emulator.logic.activation import (
+    ActivationParams,
+    activation_criteria_met,
+    target_lateral_speed_ok,
+    target_path_orthogonal,
+)
 from aeb_hil.ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
 from aeb_hil.ecu_emulator.logic.merge import FunctionRequest, merge_requests
 from aeb_hil.ecu_emulator.logic.radar_aeb import (
@@ -159,6 +164,7 @@ class EcuParams:
     controller: ControllerParams = field(default_factory=ControllerParams)
     gnss_accuracy_limit_m: float = 2.0  # assumption: RTK fix < 0.5 m (paper); 2 m = degraded
     v2x_max_age_s: float = 0.5  # assumption: older remote-vehicle states are ignored
+    path_half_width_m: float = 2.5  # an object this close to the ego's line is on its path
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ego_length_m) and self.ego_length_m > 0.0):
@@ -229,6 +235,26 @@ def radar_min_ttc(
     return _min_opt(ttcs)
 
 
+def radar_threat_present(
+    objects: tuple[RadarObject, ...], ego_speed_mps: float, params: EcuParams
+) -> bool:
+    """Some confirmed radar object still moves across the ego's path, towards it or on it (the
+    target part of the activation criteria, orthogonal path and lateral speed, for an object
+    that has not cleared the path; the ego's own speed is not asked, it falls while braking)."""
+    for obj in objects:
+        vx_abs = obj.vx_rel_mps + ego_speed_mps
+        vy_abs = obj.vy_rel_mps
+        if not all(math.isfinite(v) for v in (vx_abs, vy_abs, obj.dy_m)):
+            continue
+        crossing = target_path_orthogonal(
+            vx_abs, vy_abs, params.activation
+        ) and target_lateral_speed_ok(vy_abs, params.activation)
+        towards_or_on = obj.dy_m * vy_abs < 0.0 or abs(obj.dy_m) <= params.path_half_width_m
+        if crossing and towards_or_on:
+            return True
+    return False
+
+
 def v2x_conflicts(
     ego_front: Track,
     ego_speed_mps: float,
@@ -282,7 +308,9 @@ def _availability(inputs: EcuInputs, params: EcuParams, connected: bool) -> _Ava
     measured_decel = -accel if accel is not None and not flags & FaultFlag.IMU else None
     if not inputs.radar_available:
         flags |= FaultFlag.RADAR
-    radar_ok = speed_ok and inputs.radar_available and not flags & FaultFlag.RADAR
+    # degraded, not off: with one radar out (the RADAR flag reports it) the others still serve;
+    # only with none left is the radar function unavailable
+    radar_ok = speed_ok and inputs.radar_available
 
     gnss = inputs.ego_gnss
     gnss_valid = gnss is not None and all(
@@ -408,7 +436,13 @@ def step(
     # --- commercial radar logic -----------------------------------------------------------
     radar_ttc_s = radar_min_ttc(inputs.radar_objects, ego_speed, params) if av.radar_ok else None
     radar_state, radar_out = step_radar_aeb(
-        state.radar, av.radar_ok, ego_speed, radar_ttc_s, params.radar, dt_s
+        state.radar,
+        av.radar_ok,
+        ego_speed,
+        radar_ttc_s,
+        params.radar,
+        dt_s,
+        threat_present=radar_threat_present(inputs.radar_objects, ego_speed, params),
     )
     requests = [
         FunctionRequest(

@@ -23,7 +23,11 @@ Design choices (documented deviations / additions to the paper):
 * Once braking has started it continues until standstill even if the TTC is lost (typical
   production behaviour: the target may leave the radar field of view or the TTC condition may
   drop because the ego slowed down), EXCEPT when the function's inputs become unavailable
-  (stale/faulty): then the request is released at once (no braking on stale data).
+  (stale/faulty): then the request is released at once (no braking on stale data), and EXCEPT
+  when the threat itself is gone: no confirmed object still moving across the ego's path for
+  ``release_after_s`` (the radar stopped reporting it: a ghost, a forged object). Then the
+  request is released and the function returns to STANDBY (issue 13: two forged radar frames
+  used to stop the car from 50 km/h).
 * At standstill (``v < standstill_speed_mps``) the request ends → HOLD: deceleration request 0,
   a standstill-hold brake pedal ``hold_pedal_cmd`` for ``hold_time_s``, throttle cut latched
   during BRAKING and HOLD. After the hold time the function returns to STANDBY.
@@ -63,6 +67,7 @@ class RadarAebParams:
     standstill_speed_mps: float = 0.2  # assumption: "complete stop" threshold
     hold_time_s: float = 2.0  # assumption: standstill hold duration
     hold_pedal_cmd: float = 0.3  # assumption: ~3.6 m/s² of brake capacity at standstill
+    release_after_s: float = 0.05  # threat gone this long while braking: release (5 ECU ticks)
 
     def __post_init__(self) -> None:
         positive = (
@@ -80,7 +85,7 @@ class RadarAebParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be finite and > 0")
-        for name in ("stage_a_time_s", "hold_time_s"):
+        for name in ("stage_a_time_s", "hold_time_s", "release_after_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0")
@@ -125,6 +130,7 @@ class StagedState:
     brake_time_s: float = 0.0  # time since braking started
     start_speed_mps: float = 0.0  # ego speed when braking started
     hold_elapsed_s: float = 0.0  # time spent in HOLD
+    absent_s: float = 0.0  # BRAKING: how long the threat has been gone
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +139,7 @@ class StagedInputs:
     ego_speed_mps: float  # only read when available
     trigger: AebTrigger  # AebTrigger.NONE = no brake trigger this cycle
     warning: bool  # warning condition this cycle
+    threat_present: bool = True  # the object braked for is still seen (False: it vanished)
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,7 +177,10 @@ def step_staged(
         if speed < params.standstill_speed_mps:
             new = replace(state, mode=AebState.HOLD, brake_time_s=brake_time, hold_elapsed_s=0.0)
             return new, StagedOutputs(0.0, AebState.HOLD, AebStage.NONE, state.trigger, False, True)
-        new = replace(state, brake_time_s=brake_time)
+        absent = 0.0 if inputs.threat_present else state.absent_s + dt_s
+        if absent + _TIME_EPS_S >= params.release_after_s and not inputs.threat_present:
+            return StagedState(), _idle_outputs(AebState.STANDBY)  # the threat is gone
+        new = replace(state, brake_time_s=brake_time, absent_s=absent)
         return new, _braking_outputs(new, speed, params)
 
     # STANDBY or WARNING
@@ -199,13 +209,16 @@ def step_radar_aeb(
     ttc_s: float | None,
     params: RadarAebParams,
     dt_s: float,
+    threat_present: bool = True,
 ) -> tuple[StagedState, StagedOutputs]:
-    """Commercial radar AEB: TTC trigger (TTC < 1.5 s) + staged braking state machine."""
+    """Commercial radar AEB: TTC trigger (TTC < 1.5 s) + staged braking state machine.
+    ``threat_present``: a confirmed object still crosses (see the module docstring)."""
     brake, warn = radar_trigger(ttc_s, params)
     inputs = StagedInputs(
         available=available,
         ego_speed_mps=ego_speed_mps,
         trigger=AebTrigger.TTC_RADAR if brake else AebTrigger.NONE,
         warning=warn,
+        threat_present=threat_present,
     )
     return step_staged(state, inputs, params, dt_s)

@@ -33,6 +33,9 @@ class TrackerParams:
     velocity_tolerance_mps: float = 3.0
     max_rel_accel_mps2: float = 20.0  # two vehicles braking/accelerating hard at once
     max_age_s: float = 0.16  # a 50 ms radar: three missed cycles
+    use_within_s: float = 0.07  # a confirmed track reaches the logic only this long after its
+    # last update (one 50 ms radar cycle and some jitter): an object the radar stopped reporting
+    # is not braked for on its last, ageing position (issue 13: a ghost ends with its frames)
 
     def __post_init__(self) -> None:
         if self.confirm_updates < 1:
@@ -42,6 +45,7 @@ class TrackerParams:
             "velocity_tolerance_mps",
             "max_rel_accel_mps2",
             "max_age_s",
+            "use_within_s",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -115,5 +119,9 @@ def update_tracks(
         for key, tr in sorted(tracks.items())
         if now_s - tr.last.time_s <= params.max_age_s
     )
-    confirmed = tuple(tr.last for _, tr in kept if tr.hits >= params.confirm_updates)
+    confirmed = tuple(
+        tr.last
+        for _, tr in kept
+        if tr.hits >= params.confirm_updates and now_s - tr.last.time_s <= params.use_within_s
+    )
     return TrackerState(kept, outliers), confirmed
