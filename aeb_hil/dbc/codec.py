@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -27,6 +28,8 @@ from typing import Any
 import can
 import cantools
 import cantools.database
+
+from aeb_hil.dbc.enums import HIL_MESSAGES, VEHICLE_MESSAGES
 
 DBC_DIR = Path(__file__).resolve().parent
 VEHICLE_DBC = DBC_DIR / "vehicle.dbc"
@@ -242,7 +245,35 @@ def _load_database_cached(
         raise DbcError(f"{path}: cannot load DBC: {text}") from None
     if not isinstance(db, cantools.database.Database):
         raise DbcError(f"{path}: not a CAN database")
+    _check_complete(path, db)
     return db
+
+
+_BO = re.compile(r"^BO_\s+\d+\s+\w+\s*:", re.M)
+_SG = re.compile(r"^\s+SG_\s+\w+", re.M)
+# Statements that end in ';' (the BO_/SG_ lines do not): a file ending inside one was cut.
+_TERMINATED = ("CM_", "BA_", "VAL_", "SIG_VALTYPE_", "SG_MUL_VAL_")
+
+
+def _check_complete(path: Path, db: cantools.database.Database) -> None:
+    """A DBC cut short (or garbled) parses silently as far as it goes: count the message and
+    signal definitions in the text and demand that every one was parsed."""
+    try:
+        text = path.read_text(encoding="latin-1")
+    except OSError as exc:
+        raise DbcError(f"{path}: cannot read DBC: {exc.strerror}") from None
+    messages, signals = len(_BO.findall(text)), len(_SG.findall(text))
+    parsed_signals = sum(len(m.signals) for m in db.messages)
+    if not db.messages:
+        raise DbcError(f"{path}: no messages: not a usable DBC")
+    last = text.rstrip().rsplit("\n", 1)[-1].strip()
+    if text.count('"') % 2 or (last.startswith(_TERMINATED) and not last.endswith(";")):
+        raise DbcError(f"{path}: truncated or malformed DBC: it ends inside a statement")
+    if len(db.messages) < messages or parsed_signals < signals:
+        raise DbcError(
+            f"{path}: truncated or malformed DBC: {len(db.messages)} of {messages} messages and "
+            f"{parsed_signals} of {signals} signals parsed"
+        )
 
 
 class Codec:
@@ -271,6 +302,13 @@ class Codec:
                 self._by_name[msg.name] = msg
                 self._by_id[msg.frame_id] = msg
                 self._origin[msg.name] = path
+        if self.paths == tuple(Path(p) for p in DEFAULT_DBCS):
+            missing = sorted((VEHICLE_MESSAGES | HIL_MESSAGES) - set(self._by_name))
+            if missing:
+                raise DbcError(
+                    f"the bench's DBCs lack {', '.join(missing[:5])}"
+                    f"{' ...' if len(missing) > 5 else ''}: not the contract (regenerate them)"
+                )
         self._protected = frozenset(
             msg.frame_id for msg in self._by_name.values() if _is_protected(msg)
         )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,16 @@ from aeb_hil.hil_runner.sweep import (
 
 TRACE_SUFFIXES = (".log", ".asc", ".blf")
 SERIES_STEP_S = 0.01  # time series in the result JSON are decimated to the ECU period
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
+    return value
 
 
 def _positive_int(text: str) -> int:
@@ -59,7 +70,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--dut-cmd", default=None, help="command that starts the external ECU")
     p.add_argument(
         "--start-timeout",
-        type=float,
+        type=_positive_seconds,
         default=3.0,
         metavar="S",
         help="seconds the plant waits for the DUT's first answer (HIL_TickDone in lockstep, "

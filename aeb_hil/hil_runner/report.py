@@ -161,6 +161,8 @@ def _read_json(path: Path) -> Any:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise HilError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise HilError(f"{path}: not a result file (JSON nested too deeply)") from None
     return data
 
 
@@ -198,6 +200,13 @@ def _run_problem(record: Mapping[str, Any]) -> str:
     for key in ("ego_kph", "target_kph"):
         value = record[key]
         if isinstance(value, bool) or not isinstance(value, int | float):
+            return f"{key} is not a number"
+    for key in ("collision", "aeb_activated", "passed", "valid"):
+        if key in record and not isinstance(record[key], bool):
+            return f"{key} is {record[key]!r}, not true or false"
+    for key in ("impact_speed_kph", "min_gap_m"):
+        value = record.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
             return f"{key} is not a number"
     return ""
 

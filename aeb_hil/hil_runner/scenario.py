@@ -27,6 +27,7 @@ RADARS = tuple(Radar)
 MAX_LATENCY_MS = 1000.0
 MAX_DURATION_S = 600.0
 MAX_OFFSET_S = 10.0
+SEED_LIMIT = 1 << 63
 
 # plant config field -> the scenario field a user set it with
 _SCENARIO_NAME = {
@@ -80,8 +81,12 @@ class Scenario:
             _finite(name, getattr(self, name))
         if self.mu_map is not None:
             _finite("mu_map", self.mu_map)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed: must be a non-negative integer, got {self.seed!r}")
+        if (
+            isinstance(self.seed, bool)
+            or not isinstance(self.seed, int)
+            or not 0 <= self.seed < SEED_LIMIT
+        ):
+            raise ValueError(f"seed: must be an integer in [0, 2^63), got {self.seed!r}")
         try:
             self.plant_config()
         except ValueError as exc:
