@@ -325,7 +325,7 @@ class PlantNode:
                 poses=self._poses,
                 ego_speed_mps=self.vehicle.speed_mps,
                 ego_front_to_path_m=self._front_distances()[1],
-                aeb_engaged=self.cmd_active or (self._cmd_was_fresh and self.cmd_pedal > 0.0),
+                aeb_engaged=self._cmd_was_fresh and (self.cmd_active or self.cmd_pedal > 0.0),
                 tick=self.k % self.schedule.tick_period_steps == 0,
                 nuisance=cfg.variant != Variant.COLLISION,
                 nuisance_end_s=self.scenario.lead_time_s + NUISANCE_EXTRA_S,
