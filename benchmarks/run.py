@@ -53,7 +53,9 @@ SECTIONS = ("sweep", "scaling", "lockstep", "realtime", "load", "transport")
 
 # targets (docs/benchmarks.md says where each comes from)
 SWEEP_TARGET_S = 60.0
-LOCKSTEP_TARGET_RATIO = 20.0
+LOCKSTEP_TARGET_RATIO = 20.0  # stepping only
+LOCKSTEP_RUN_TARGET_RATIO = 8.0  # the whole hil run, start-up included
+LOCKSTEP_STARTUP_TARGET_S = 0.3
 JITTER_P99_TARGET_MS = 0.5
 MISS_THRESHOLD_MS = 2.0  # the plant counts a step later than this as a deadline miss
 REACTION_P99_TARGET_MS = 2.0
@@ -514,45 +516,45 @@ def _rows_scaling(r: dict[str, Any], plan: Plan) -> list[Row]:
 
 def _rows_lockstep(r: dict[str, Any], plan: Plan) -> list[Row]:
     reps = f"{r['reps']} reps"
-    traced = f"{r['traced_reps']} traced rep(s)"
+    whole = r["sim_per_wall"]
+    stepping = r["sim_per_stepping"]
+    startup = r["startup_s"]
     return [
         (
             "lockstep 60/60 simulated / wall",
-            _f(r["sim_per_wall"], ".2f", "x"),
-            f">= {LOCKSTEP_TARGET_RATIO:g}x",
-            _verdict(r["sim_per_wall"] is not None and r["sim_per_wall"] >= LOCKSTEP_TARGET_RATIO),
-            f"{reps}; {r['simulated_s']:.2f} s simulated in {r['wall_s']:.2f} s",
+            _f(whole, ".2f", "x"),
+            f">= {LOCKSTEP_RUN_TARGET_RATIO:g}x",
+            _verdict(whole is not None and whole >= LOCKSTEP_RUN_TARGET_RATIO),
+            f"{reps}; {r['simulated_s']:.2f} s simulated in {r['wall_s']:.2f} s (whole hil run)",
         ),
         (
             "  stepping only: simulated / wall",
-            _f(r["sim_per_stepping"], ".2f", "x"),
+            _f(stepping, ".2f", "x"),
             f">= {LOCKSTEP_TARGET_RATIO:g}x",
-            _verdict(
-                r["sim_per_stepping"] is not None and r["sim_per_stepping"] >= LOCKSTEP_TARGET_RATIO
-            ),
-            traced + " (trace recorder on the bus)",
+            _verdict(stepping is not None and stepping >= LOCKSTEP_TARGET_RATIO),
+            reps + "; the plant's own clock",
         ),
-        ("  wall per 10 ms tick", _f(r["tick_wall_ms"], ".2f", " ms"), "<= 0.5 ms", "", traced),
+        ("  wall per 10 ms tick", _f(r["tick_wall_ms"], ".2f", " ms"), "<= 0.5 ms", "", reps),
         (
-            "  HIL_Tick -> HIL_TickDone median / p99",
+            "  HIL_Tick -> every HIL_TickDone median / p99",
             f"{_f(r['rtt_median_ms'], '.2f')} / {_f(r['rtt_p99_ms'], '.2f')} ms",
             "",
             "",
-            traced + "; broker timestamps",
+            reps + "; bus hops and the ECU's tick",
         ),
         (
-            "  HIL_TickDone -> next HIL_Tick (plant)",
+            "  plant's share per tick",
             _f(r["plant_share_median_ms"], ".2f", " ms"),
             "",
             "",
-            traced + "; median",
+            reps + "; 10 steps and their frames",
         ),
         (
             "  start-up + shut-down (wall - stepping)",
-            _f(r["startup_s"], ".2f", " s"),
-            "",
-            "",
-            traced,
+            _f(startup, ".2f", " s"),
+            f"<= {LOCKSTEP_STARTUP_TARGET_S:g} s",
+            _verdict(startup is not None and startup <= LOCKSTEP_STARTUP_TARGET_S),
+            f"{reps}; handshake {_f(r.get('handshake_s'), '.3f', ' s')}",
         ),
     ]
 

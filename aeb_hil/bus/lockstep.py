@@ -31,7 +31,7 @@ from aeb_hil.bus.schedule import Schedule
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.enums import NodeId, RunCommand
 
-HANDSHAKE_REPEAT_S = 0.2
+HANDSHAKE_REPEAT_S = 0.02  # a DUT that is up answers within one repeat: start-up is not padded
 DEFAULT_TICK_TIMEOUT_S = 5.0
 RECV_SLICE_S = (
     0.05  # longest blocking receive while waiting: a deadline or a stop is seen this fast
@@ -87,6 +87,8 @@ class LockstepMaster:
         self._done_id = codec.frame_id("HIL_TickDone")
         self._answered_steps: set[int] = set()  # steps every place has answered (not 0)
         self._last_tick = 0
+        #: wall time (perf_counter) of each exchange, HIL_Tick sent -> every HIL_TickDone in
+        self.exchange_wall_s: list[float] = []
 
     def _send_tick(self, step: int) -> None:
         self._last_tick = max(self._last_tick, step)
@@ -169,8 +171,10 @@ class LockstepMaster:
 
     def exchange(self, step: int) -> None:
         """The tick/done exchange of ``step``: every node has done its work when this returns."""
+        start = time.perf_counter()
         self._send_tick(step)
         self._wait_done(step, self.tick_timeout_s)
+        self.exchange_wall_s.append(time.perf_counter() - start)
 
 
 class _Follower:

@@ -561,7 +561,7 @@ def hil_messages() -> list[Msg]:
             "Lockstep: the plant has sent every frame due up to simulated step Step (1 ms "
             "steps); each lockstep node runs the work due at that step and answers HIL_TickDone "
             "with the same Step and RunId. One tick per 10 ms (the AEB_BrakeRequest period); "
-            "Step 0, repeated every 200 ms until answered, is the handshake (no work is due). "
+            "Step 0, repeated every 20 ms until answered, is the handshake (no work is due). "
             "No answer within 5 s: the DUT has hung. See docs/dut-contract.md.",
             (
                 Sig("Step", 0, 32, unit="ms", comment="Simulated time in ms since run start"),

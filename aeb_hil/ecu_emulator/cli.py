@@ -25,6 +25,7 @@ from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
 from aeb_hil.bus.engine import Pacer
 from aeb_hil.bus.errors import USER_ERRORS, report_error
 from aeb_hil.bus.lockstep import serve
+from aeb_hil.bus.rt import add_rt_arguments, protected
 from aeb_hil.bus.schedule import Schedule
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.secoc import FreshnessStore, load_key
@@ -93,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="0600 file with the hex key that authenticates V2X frames (default: "
         "$AEB_HIL_V2X_KEY_FILE, else $AEB_HIL_V2X_KEY; none: V2X is never used)",
     )
+    add_rt_arguments(parser)
     add_bus_arguments(parser)
     return parser
 
@@ -121,7 +123,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             node.bus = bus
             if args.mode == "lockstep":
                 return run_lockstep(node, bus, stop)
-            return run_realtime(node, bus, stop)
+            with protected(args.rt, cpu=args.cpu) as protections:
+                print(f"aeb-ecu: {protections.text()}", file=sys.stderr, flush=True)
+                return run_realtime(node, bus, stop)
     except USER_ERRORS as exc:
         return report_error(exc, args.debug)
 

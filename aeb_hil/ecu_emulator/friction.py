@@ -5,7 +5,8 @@ chain as "Kalman Filters (for slip estimation), Dynamic Estimators (for force es
 Pre-defined Reference Curves". This module implements exactly that chain on the signals an ECU
 sees on the bus:
 
-1. **Slip** – a two-state Kalman filter (``filterpy.kalman.KalmanFilter``) over
+1. **Slip** – a two-state Kalman filter (:class:`SpeedBiasKalman`: filterpy's ``KalmanFilter``
+   equations, Joseph-form update, written out for the 2x2 case; the tests hold it to filterpy) over
    ``x = [v, b]`` (vehicle speed, accelerometer bias). Process model ``v' = ax_meas - b``,
    ``b' = 0 + w`` (random walk); measurement: a robust wheel-speed reference. While braking the
    wheels run slower than the vehicle, so the reference is the fastest wheel and its noise is
@@ -56,7 +57,6 @@ import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from aeb_hil.units import GRAVITY_MPS2
@@ -72,6 +72,7 @@ __all__ = [
     "FrictionEstimator",
     "FrictionEstimatorParams",
     "FrictionMeasurement",
+    "SpeedBiasKalman",
     "burckhardt_mu",
 ]
 
@@ -286,6 +287,10 @@ class _Buffers:
     fit: _Fit | None = field(default=None)
 
 
+def _clip1(value: float) -> float:
+    return 1.0 if value > 1.0 else (-1.0 if value < -1.0 else value)
+
+
 def _finite_measurement(m: FrictionMeasurement) -> bool:
     """True when every number is finite (a sum is non-finite iff a term is, or it overflows)."""
     total = m.time_s + m.ax_mps2 + m.pressure_front_bar + m.pressure_rear_bar
@@ -297,39 +302,66 @@ def _finite_measurement(m: FrictionMeasurement) -> bool:
     return math.isfinite(total)
 
 
-def _inv_1x1(s: FloatArray) -> FloatArray:
-    return 1.0 / s
+class SpeedBiasKalman:
+    """The slip stage's Kalman filter over ``x = [v, b]`` with ``H = [1, 0]``, in plain floats.
+
+    The equations are filterpy's ``KalmanFilter.predict``/``update`` (``P = F P Fᵀ + Q``; Joseph
+    form ``P = (I − K H) P (I − K H)ᵀ + K R Kᵀ``) for ``F = [[1, −dt], [0, 1]]``, ``B = [dt, 0]ᵀ``
+    and ``Q = diag(q_v, q_b)``, written out: at 100 Hz the general matrix code cost more than the
+    rest of the ECU tick. ``tests/unit/test_friction.py`` runs both side by side.
+    """
+
+    __slots__ = ("b", "p00", "p01", "p10", "p11", "v")
+
+    def __init__(self, speed_var: float, bias_var: float) -> None:
+        self.v = 0.0
+        self.b = 0.0
+        self.p00, self.p01, self.p10, self.p11 = speed_var, 0.0, 0.0, bias_var
+
+    def predict(self, dt: float, ax: float, q_v: float, q_b: float) -> None:
+        """``v += dt (ax − b)``; ``P = F P Fᵀ + Q``."""
+        self.v = self.v - dt * self.b + dt * ax
+        p00, p01, p10, p11 = self.p00, self.p01, self.p10, self.p11
+        r0_0 = p00 - dt * p10  # row 0 of F P
+        r0_1 = p01 - dt * p11
+        self.p00 = r0_0 - dt * r0_1 + q_v
+        self.p01 = r0_1
+        self.p10 = p10 - dt * p11
+        self.p11 = p11 + q_b
+
+    def update(self, z: float, r: float) -> None:
+        """Measurement ``z`` of ``v`` with variance ``r`` (Joseph form)."""
+        p00, p01, p10, p11 = self.p00, self.p01, self.p10, self.p11
+        y = z - self.v
+        s = p00 + r
+        k0 = p00 / s
+        k1 = p10 / s
+        self.v += k0 * y
+        self.b += k1 * y
+        a00 = 1.0 - k0  # I − K H = [[a00, 0], [−k1, 1]]
+        ap10 = -k1 * p00 + p10  # row 1 of (I − K H) P
+        ap11 = -k1 * p01 + p11
+        self.p00 = a00 * p00 * a00 + k0 * r * k0
+        self.p01 = a00 * p00 * -k1 + a00 * p01 + k0 * r * k1
+        self.p10 = ap10 * a00 + k1 * r * k0
+        self.p11 = ap10 * -k1 + ap11 + k1 * r * k1
 
 
 class FrictionEstimator:
-    """Stateful wrapper (filterpy's filter is an object) around the three estimation stages."""
+    """Stateful wrapper around the three estimation stages."""
 
     def __init__(self, params: FrictionEstimatorParams = FrictionEstimatorParams()) -> None:
         self.params = params
         p = params
-        self._H = np.array([[1.0, 0.0]])
-        self._F = np.eye(2)
-        self._B = np.zeros((2, 1))
-        self._Q = np.zeros((2, 2))
-        self._R = np.zeros((1, 1))
-        self._u = np.zeros((1, 1))
-        self._z = np.zeros((1, 1))
-        self._brake_gain_nm_per_bar = np.array(
-            [
-                p.brake_torque_per_bar_front_nm,
-                p.brake_torque_per_bar_front_nm,
-                p.brake_torque_per_bar_rear_nm,
-                p.brake_torque_per_bar_rear_nm,
-            ]
-        )
+        front, rear = p.brake_torque_per_bar_front_nm, p.brake_torque_per_bar_rear_nm
+        self._brake_gain_nm_per_bar: Quad = (front, front, rear, rear)
         curves = p.reference_curves
         # (n_curves, 1) coefficient columns: all reference shapes evaluated in one expression
         self._c1 = np.array([[c.c1] for c in curves])
         self._c2 = np.array([[c.c2] for c in curves])
         self._c3 = np.array([[c.c3] for c in curves])
         self._inv_peak = np.array([[1.0 / c.peak_value] for c in curves])
-        self._kf = KalmanFilter(dim_x=2, dim_z=1)
-        self._kf.inv = _inv_1x1  # S is 1x1: a reciprocal instead of a general inverse
+        self._kf = SpeedBiasKalman(p.initial_speed_std_mps**2, p.initial_bias_std_mps2**2)
         self._buf = _Buffers(
             time_s=np.zeros(p.max_pairs),
             slip=np.zeros(p.max_pairs),
@@ -337,11 +369,11 @@ class FrictionEstimator:
             shapes=np.zeros((len(p.reference_curves), p.max_pairs)),
         )
         self._last_time_s: float | None = None
-        self._last_wheels = np.zeros(4)
-        self._wheel_accel_mps2 = np.zeros(4)
-        self._last_slip = np.zeros(4)
+        self._last_wheels: Quad = (0.0, 0.0, 0.0, 0.0)
+        self._wheel_accel_mps2: Quad = (0.0, 0.0, 0.0, 0.0)
+        self._last_slip: Quad = (0.0, 0.0, 0.0, 0.0)
         self._last_accel = 0.0
-        self._last_pressure = np.zeros(4)
+        self._last_pressure: Quad = (0.0, 0.0, 0.0, 0.0)
         self._last: FrictionEstimate = self._unknown(0.0, 0.0, (0.0, 0.0, 0.0, 0.0), "none")
         self.reset()
 
@@ -349,16 +381,13 @@ class FrictionEstimator:
     def reset(self) -> None:
         """Forget everything: filter state, force filters and identification window."""
         p = self.params
-        kf = self._kf
-        kf.x = np.zeros((2, 1))
-        kf.P = np.diag([p.initial_speed_std_mps**2, p.initial_bias_std_mps2**2])
-        kf.H = self._H
+        self._kf = SpeedBiasKalman(p.initial_speed_std_mps**2, p.initial_bias_std_mps2**2)
         self._last_time_s = None
-        self._last_wheels = np.zeros(4)
-        self._wheel_accel_mps2 = np.zeros(4)
-        self._last_slip = np.zeros(4)
+        self._last_wheels = (0.0, 0.0, 0.0, 0.0)
+        self._wheel_accel_mps2 = (0.0, 0.0, 0.0, 0.0)
+        self._last_slip = (0.0, 0.0, 0.0, 0.0)
         self._last_accel = 0.0
-        self._last_pressure = np.zeros(4)
+        self._last_pressure = (0.0, 0.0, 0.0, 0.0)
         self._clear_window()
         self._last = self._unknown(0.0, 0.0, (0.0, 0.0, 0.0, 0.0), "none")
 
@@ -382,38 +411,40 @@ class FrictionEstimator:
         """
         if not _finite_measurement(m):
             return self._last
-        wheels = np.maximum(np.asarray(m.wheel_speed_mps, dtype=float), 0.0)
+        w = m.wheel_speed_mps
+        wheels: Quad = (max(w[0], 0.0), max(w[1], 0.0), max(w[2], 0.0), max(w[3], 0.0))
         filtered = self._speed_filter(m, wheels)
         if filtered is None:
             return self._last
         dt, v, bias = filtered
         p = self.params
-        # per-wheel braking slip λ = (v - ωr)/max(v, v_min)
-        slip_arr = np.clip((v - wheels) / max(v, p.min_speed_for_slip_mps), -1.0, 1.0)
+        # per-wheel braking slip λ = (v - ωr)/max(v, v_min), clipped to [-1, 1]
+        inv = 1.0 / max(v, p.min_speed_for_slip_mps)
         slip: Quad = (
-            float(slip_arr[0]),
-            float(slip_arr[1]),
-            float(slip_arr[2]),
-            float(slip_arr[3]),
+            _clip1((v - wheels[0]) * inv),
+            _clip1((v - wheels[1]) * inv),
+            _clip1((v - wheels[2]) * inv),
+            _clip1((v - wheels[3]) * inv),
         )
-        pair_slip, util, fz, source = self._utilisation(m, slip_arr, bias)
+        pair_slip, util, fz, source = self._utilisation(m, slip, bias)
         est = self._identification(m, dt, v, bias, slip, pair_slip, util, fz, source)
         self._last = est
         return est
 
     def _speed_filter(
-        self, m: FrictionMeasurement, wheels: FloatArray
+        self, m: FrictionMeasurement, wheels: Quad
     ) -> tuple[float, float, float] | None:
         """1. Kalman filter of vehicle speed and accelerometer bias: (dt, v, bias), or None for
         a measurement not after the previous one."""
         p = self.params
         kf = self._kf
+        fastest = max(wheels)
         if self._last_time_s is None or m.time_s - self._last_time_s > p.max_gap_s:
             # (re)initialise speed from the fastest wheel; keep a learnt bias across gaps
-            kf.x[0, 0] = float(wheels.max())
-            kf.P[0, 0] = p.initial_speed_std_mps**2
-            kf.P[0, 1] = kf.P[1, 0] = 0.0
-            self._wheel_accel_mps2[:] = 0.0
+            kf.v = fastest
+            kf.p00 = p.initial_speed_std_mps**2
+            kf.p01 = kf.p10 = 0.0
+            self._wheel_accel_mps2 = (0.0, 0.0, 0.0, 0.0)
             dt = 0.0
         else:
             dt = m.time_s - self._last_time_s
@@ -421,70 +452,88 @@ class FrictionEstimator:
                 return None
             # process: v_{k+1} = v_k + dt (ax_meas - b), b_{k+1} = b_k  (white accel noise,
             # random-walk bias): F = [[1, -dt], [0, 1]], B = [dt, 0]^T
-            self._F[0, 1] = -dt
-            self._B[0, 0] = dt
-            self._Q[0, 0] = (p.accel_noise_std_mps2 * dt) ** 2
-            self._Q[1, 1] = p.bias_walk_mps2_per_sqrt_s**2 * dt
-            self._u[0, 0] = m.ax_mps2
-            kf.predict(u=self._u, B=self._B, F=self._F, Q=self._Q)
+            kf.predict(
+                dt,
+                m.ax_mps2,
+                (p.accel_noise_std_mps2 * dt) ** 2,
+                p.bias_walk_mps2_per_sqrt_s**2 * dt,
+            )
             # wheel acceleration for the force fallback: (optionally low-passed) backward
             # difference; with tau = 0 it is the raw difference
-            raw = (wheels - self._last_wheels) / dt
-            self._wheel_accel_mps2 += (
-                dt / (p.wheel_accel_filter_tau_s + dt) * (raw - self._wheel_accel_mps2)
+            gain = dt / (p.wheel_accel_filter_tau_s + dt)
+            last, acc = self._last_wheels, self._wheel_accel_mps2
+            self._wheel_accel_mps2 = (
+                acc[0] + gain * ((wheels[0] - last[0]) / dt - acc[0]),
+                acc[1] + gain * ((wheels[1] - last[1]) / dt - acc[1]),
+                acc[2] + gain * ((wheels[2] - last[2]) / dt - acc[2]),
+                acc[3] + gain * ((wheels[3] - last[3]) / dt - acc[3]),
             )
         self._last_time_s = m.time_s
         self._last_wheels = wheels
 
-        v_pred = float(kf.x[0, 0])
-        bias_pred = float(kf.x[1, 0])
-        accel_est = m.ax_mps2 - bias_pred
+        v_pred = kf.v
+        accel_est = m.ax_mps2 - kf.b
         braking = max(m.pressure_front_bar, m.pressure_rear_bar) >= p.brake_active_pressure_bar
         if braking or accel_est < 0.0:
-            z = float(wheels.max())  # braked/dragged wheels run slow: the fastest is closest
+            z = fastest  # braked/dragged wheels run slow: the fastest is closest
         else:
             # traction: driven wheels run fast, use the slower axle (the non-driven one)
             z = 0.5 * min(wheels[0] + wheels[1], wheels[2] + wheels[3])
         r = p.wheel_speed_noise_std_mps**2
         if braking and z < v_pred:
             r += (p.braking_wheel_noise_rel * v_pred) ** 2
-        self._z[0, 0] = z
-        self._R[0, 0] = r
-        kf.update(self._z, R=self._R)
-        if kf.x[0, 0] < 0.0:
-            kf.x[0, 0] = 0.0  # no reversing: a braked vehicle stops
-        return dt, float(kf.x[0, 0]), float(kf.x[1, 0])
+        kf.update(z, r)
+        if kf.v < 0.0:
+            kf.v = 0.0  # no reversing: a braked vehicle stops
+        return dt, kf.v, kf.b
 
     def _utilisation(
-        self, m: FrictionMeasurement, slip_arr: FloatArray, bias: float
-    ) -> tuple[FloatArray, FloatArray, FloatArray, str]:
+        self, m: FrictionMeasurement, slip: Quad, bias: float
+    ) -> tuple[Quad, Quad, Quad, str]:
         """2. Force estimator: utilisation u = -Fx/Fz per wheel, paired with its slip.
         Returns (slip, utilisation, Fz, force source)."""
         p = self.params
         accel = m.ax_mps2 - bias
-        pressure = np.array(
-            [m.pressure_front_bar, m.pressure_front_bar, m.pressure_rear_bar, m.pressure_rear_bar]
-        )
-        pair_slip = slip_arr
+        pf, pr = m.pressure_front_bar, m.pressure_rear_bar
+        pressure: Quad = (pf, pf, pr, pr)
+        pair_slip = slip
+        floor = p.min_normal_force_n
         if m.tyre_fx_n is not None:
             source = "tyre"
             fz = self._normal_force(m, accel)
-            util = -np.asarray(m.tyre_fx_n, dtype=float) / np.maximum(fz, p.min_normal_force_n)
+            fx = m.tyre_fx_n
+            util: Quad = (
+                -fx[0] / max(fz[0], floor),
+                -fx[1] / max(fz[1], floor),
+                -fx[2] / max(fz[2], floor),
+                -fx[3] / max(fz[3], floor),
+            )
         else:
             source = "pressure"
             # The backward difference of ω is the mean wheel acceleration over the last
             # interval, i.e. it belongs to t_{k-1/2}: evaluate torque, load and slip there too
             # (midpoint pairing; pairing it with the values at t_k smears ABS cycles badly).
-            pair_slip = 0.5 * (slip_arr + self._last_slip)
-            fz = self._normal_force(m, 0.5 * (accel + self._last_accel))
-            torque = self._brake_gain_nm_per_bar * np.maximum(
-                0.5 * (pressure + self._last_pressure), 0.0
+            last_slip, last_p = self._last_slip, self._last_pressure
+            pair_slip = (
+                0.5 * (slip[0] + last_slip[0]),
+                0.5 * (slip[1] + last_slip[1]),
+                0.5 * (slip[2] + last_slip[2]),
+                0.5 * (slip[3] + last_slip[3]),
             )
+            fz = self._normal_force(m, 0.5 * (accel + self._last_accel))
             rad = p.wheel_radius_m
+            inertia = p.wheel_inertia_kgm2
+            gain, acc = self._brake_gain_nm_per_bar, self._wheel_accel_mps2
             # wheel dynamics I ω' = -T_brake - r Fx  =>  Fx = (-T_brake - I ω')/r, ω' = a_w/r
-            fx = (-torque - p.wheel_inertia_kgm2 * self._wheel_accel_mps2 / rad) / rad
-            util = -fx / np.maximum(fz, p.min_normal_force_n)
-        self._last_slip = slip_arr
+            util = tuple(  # type: ignore[assignment]
+                -(
+                    (-gain[i] * max(0.5 * (pressure[i] + last_p[i]), 0.0) - inertia * acc[i] / rad)
+                    / rad
+                )
+                / max(fz[i], floor)
+                for i in range(4)
+            )
+        self._last_slip = slip
         self._last_accel = accel
         self._last_pressure = pressure
         return pair_slip, util, fz, source
@@ -496,18 +545,22 @@ class FrictionEstimator:
         v: float,
         bias: float,
         slip: Quad,
-        pair_slip: FloatArray,
-        util: FloatArray,
-        fz: FloatArray,
+        pair_slip: Quad,
+        util: Quad,
+        fz: Quad,
         source: str,
     ) -> FrictionEstimate:
         """3. Identification: store the (slip, utilisation) pairs, fit the reference shapes."""
         p = self.params
         b = self._buf
         if dt > 0.0 and v >= p.min_identification_speed_mps:
-            sel = (pair_slip >= p.slip_store_min) & (fz >= p.min_normal_force_n)
-            if sel.any():
-                self._store(m.time_s, pair_slip[sel], util[sel])
+            sel = [
+                i
+                for i in range(4)
+                if pair_slip[i] >= p.slip_store_min and fz[i] >= p.min_normal_force_n
+            ]
+            if sel:
+                self._store(m.time_s, [pair_slip[i] for i in sel], [util[i] for i in sel])
                 b.fit = self._identify()
         if b.count and m.time_s - b.latest_s > p.memory_s:
             self._clear_window()
@@ -529,32 +582,31 @@ class FrictionEstimator:
         )
 
     # ---------------------------------------------------------------------------------------
-    def _normal_force(self, m: FrictionMeasurement, accel_mps2: float) -> FloatArray:
+    def _normal_force(self, m: FrictionMeasurement, accel_mps2: float) -> Quad:
         """Per-wheel ``Fz``: the Cyber Tyre's when present, else static load + load transfer."""
         if m.tyre_fz_n is not None:
-            return np.asarray(m.tyre_fz_n, dtype=float)
+            return m.tyre_fz_n
         p = self.params
         # static axle loads + longitudinal load transfer m·a·h/L (a < 0 loads the front)
         transfer = p.vehicle_mass_kg * accel_mps2 * p.cg_height_m / p.wheelbase_m
         weight = p.vehicle_mass_kg * GRAVITY_MPS2
         front = 0.5 * (weight * p.front_static_load_fraction - transfer)
         rear = 0.5 * (weight * (1.0 - p.front_static_load_fraction) + transfer)
-        return np.array([front, front, rear, rear])
+        return (front, front, rear, rear)
 
-    def _store(self, time_s: float, slip: FloatArray, util: FloatArray) -> None:
+    def _store(self, time_s: float, slip: list[float], util: list[float]) -> None:
         b = self._buf
         cap = self.params.max_pairs
-        n = slip.shape[0]
-        idx = (b.write + np.arange(n)) % cap
-        b.time_s[idx] = time_s
-        b.slip[idx] = slip
-        b.util[idx] = util
-        lam = np.minimum(slip, 1.0)[np.newaxis, :]  # slip >= slip_store_min > 0 here
-        b.shapes[:, idx] = (self._c1 * (1.0 - np.exp(-self._c2 * lam)) - self._c3 * lam) * (
-            self._inv_peak
-        )
-        b.write = int((b.write + n) % cap)
-        b.count = min(b.count + n, cap)
+        for s_i, u_i in zip(slip, util, strict=True):
+            b.time_s[b.write] = time_s
+            b.slip[b.write] = s_i
+            b.util[b.write] = u_i
+            lam = min(s_i, 1.0)  # slip >= slip_store_min > 0 here
+            b.shapes[:, b.write] = (
+                self._c1[:, 0] * (1.0 - np.exp(-self._c2[:, 0] * lam)) - self._c3[:, 0] * lam
+            ) * self._inv_peak[:, 0]
+            b.write = (b.write + 1) % cap
+        b.count = min(b.count + len(slip), cap)
         b.latest_s = time_s
 
     def _identify(self) -> _Fit | None:

@@ -36,6 +36,7 @@ from aeb_hil.dbc.secoc import FreshnessStore, SecOcReceiver
 from aeb_hil.ecu_emulator import inputs
 from aeb_hil.ecu_emulator.friction import FrictionEstimate, FrictionEstimator
 from aeb_hil.ecu_emulator.logic import ecu as logic
+from aeb_hil.ecu_emulator.logic import type_b
 from aeb_hil.ecu_emulator.logic.tracking import TrackerParams, TrackerState, update_tracks
 from aeb_hil.ecu_emulator.trust import TrustParams, TrustState, trusted_mu
 
@@ -113,6 +114,8 @@ class EcuNode:
         self._hold_decel_mps2 = (
             params.radar.hold_pedal_cmd * params.controller.decel_per_unit_pedal_mps2
         )
+        if params.system == ActiveSystem.TYPE_B:
+            type_b.warm_up()  # its solver's import, before the first tick rather than in it
         self.tracks = TrackerState()
         self._trust = TrustState()
         self._last_tyre_rx_ns: int | None = None

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from aeb_hil.bus.errors import HilError
+from aeb_hil.bus.rt import MODES as RT_MODES
 from aeb_hil.hil_runner.scenario import FIELDS, MODES, RADARS, SYSTEMS, VARIANTS, Scenario
 from aeb_hil.hil_runner.sweep import (
     EXECUTORS,
@@ -82,6 +83,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default="pedal",
         help="how the built-in ECU brakes: the PI controller's pedal command (the paper) or a "
         "deceleration request the ESC tracks (default %(default)s)",
+    )
+    p.add_argument(
+        "--rt",
+        choices=RT_MODES,
+        default="auto",
+        help="realtime: the plant and the built-in ECU keep the garbage collector out of their "
+        "loops (auto), also take SCHED_FIFO when permitted (fifo), or neither (off); the result "
+        "says which were in force (default %(default)s)",
     )
     p.add_argument("--trace", type=Path, default=None, help="record the bus (.log/.asc/.blf)")
     p.add_argument("--json", type=Path, default=None, help="write the result JSON here")
@@ -170,6 +179,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         start_timeout_s=args.start_timeout,
         kill=args.kill,
         actuation=args.actuation,
+        rt=args.rt,
     )
     wall_s = time.monotonic() - started
     record = dict(result.record)

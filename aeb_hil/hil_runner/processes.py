@@ -49,7 +49,7 @@ from aeb_hil.plant.config import RUN_ID_MAX, PlantConfig
 from aeb_hil.plant.node import PlantNode, plant_schedule
 from aeb_hil.plant.truth import load_truth
 
-PROCESS_POLL_S = 0.05
+PROCESS_POLL_S = 0.01
 STOP_GRACE_S = 2.0
 PLANT_STOP_S = 10.0  # a stopped plant writes its truth within this
 ECU_MODULE = "aeb_hil.ecu_emulator.cli"
@@ -233,6 +233,7 @@ def run_processes(
     start_timeout_s: float = 3.0,
     kill: str | None = None,
     actuation: str = "pedal",
+    rt: str = "auto",
 ) -> RunResult:
     if dut_external and not dut_cmd and private_bus(bus_config):
         raise HilError(
@@ -269,7 +270,7 @@ def run_processes(
                 procs.start(DUT, shlex.split(dut_cmd), workdir / "dut.log")
         else:
             ecu_argv = [*_node_command(ECU_MODULE), "--system", scenario.system, "--mode", mode]
-            ecu_argv += ["--actuation", actuation]
+            ecu_argv += ["--actuation", actuation, "--rt", rt]
             procs.start(DUT, [*ecu_argv, *bus_args], workdir / "dut.log")
         plant_config = replace(scenario.plant_config(), run_id=secrets.randbelow(RUN_ID_MAX) + 1)
         truth_path = workdir / "truth.npz"
@@ -283,6 +284,8 @@ def run_processes(
             str(truth_path),
             "--start-timeout",
             str(start_timeout_s),
+            "--rt",
+            rt,
             *bus_args,
         ]
         if trace_path is not None and mode == "lockstep":

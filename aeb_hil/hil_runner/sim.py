@@ -94,8 +94,9 @@ def result_record(
         **verdict,
         "end_reason": str(truth.get("end_reason", "")),
     }
-    if truth.get("realtime"):
-        record["realtime"] = truth["realtime"]
+    for timing in ("realtime", "lockstep"):  # how the bench spent its wall time
+        if truth.get(timing):
+            record[timing] = truth[timing]
     if scenario.variant != "collision":
         record["variant"] = scenario.variant
     if scenario.label:
@@ -116,6 +117,7 @@ def run(
     start_timeout_s: float = 3.0,
     kill: str | None = None,
     actuation: str = "pedal",
+    rt: str = "auto",
 ) -> RunResult:
     """Run ``scenario`` in its mode and return the verdict (the Python API the CLI uses).
 
@@ -126,6 +128,9 @@ def run(
 
     ``actuation``: how our ECU emulator brakes, ``pedal`` (the paper's PI controller commands
     the pedal) or ``decel`` (a deceleration request the ESC tracks); a DUT chooses its own.
+
+    ``rt``: realtime protections of the plant and our ECU (:mod:`aeb_hil.bus.rt`), ``auto`` or
+    ``off``.
     """
     if scenario.mode == "inprocess":
         if dut_external:
@@ -144,6 +149,7 @@ def run(
         start_timeout_s=start_timeout_s,
         kill=kill,
         actuation=actuation,
+        rt=rt,
     )
 
 

@@ -21,9 +21,11 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -39,6 +41,7 @@ from aeb_hil.bus.lockstep import (
     LockstepStopped,
 )
 from aeb_hil.bus.recorder import TraceRecorder
+from aeb_hil.bus.rt import add_rt_arguments, protected
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.secoc import FreshnessStore, load_key
 from aeb_hil.plant.config import PlantConfig
@@ -106,6 +109,7 @@ def run_lockstep(
         on_foreign=lambda text: plant.bench.add("foreign-lockstep", text),
         tap=tap,
     )
+    started = time.perf_counter()
     try:
         master.handshake(start_timeout_s)
     except LockstepError as exc:
@@ -130,6 +134,7 @@ def run_lockstep(
             control.at(k * STEP_NS, wait=True)
         master.exchange(k)
 
+    stepping_from = time.perf_counter()
     try:
         run_stepped(plant.schedule, plant, exchange, stop)
     except LockstepError as exc:
@@ -139,7 +144,34 @@ def run_lockstep(
         plant.abort("aborted")
     if stop is not None and stop.is_set() and plant.end_reason is None:
         plant.abort("aborted")
+    plant.lockstep = lockstep_timing(
+        stepping_from - started, time.perf_counter() - stepping_from, master.exchange_wall_s,
+        plant.now_s,
+    )  # fmt: skip
     plant.send_run_status()
+
+
+def lockstep_timing(
+    handshake_s: float, stepping_s: float, exchange_s: list[float], simulated_s: float
+) -> dict[str, Any]:
+    """How the lockstep run spent its wall time (``lockstep`` in the result JSON): the handshake,
+    the stepping, and per tick the exchange (HIL_Tick out -> every HIL_TickDone in: the DUT's
+    share and the bus) and the plant's own share (its steps and frames between two ticks)."""
+    ticks = len(exchange_s)
+    per_tick_s = stepping_s / ticks if ticks else 0.0
+    exchange_ms = np.asarray(exchange_s, dtype=float) * 1e3
+    return {
+        "handshake_s": round(handshake_s, 4),
+        "stepping_s": round(stepping_s, 4),
+        "ticks": ticks,
+        "sim_per_stepping": round(simulated_s / stepping_s, 2) if stepping_s > 0 else None,
+        "wall_per_tick_ms": round(per_tick_s * 1e3, 4),
+        "exchange_p50_ms": round(float(np.percentile(exchange_ms, 50)), 4) if ticks else None,
+        "exchange_p99_ms": round(float(np.percentile(exchange_ms, 99)), 4) if ticks else None,
+        "plant_per_tick_ms": (
+            round((stepping_s - float(exchange_ms.sum()) / 1e3) / ticks * 1e3, 4) if ticks else None
+        ),
+    }
 
 
 @dataclass
@@ -285,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="0600 file with the gateway's hex V2X key (default: $AEB_HIL_V2X_KEY_FILE)",
     )
+    add_rt_arguments(parser)
     parser.add_argument("--debug", action="store_true")
     add_bus_arguments(parser)
     return parser
@@ -337,9 +370,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                         recorder.close()
                         plant.trace_frames = recorder.count
             else:
-                stats = run_realtime(
-                    plant, bus, wait_for_ecu_s=args.start_timeout, stop=stop, control=control
-                )
+                with protected(args.rt, cpu=args.cpu) as protections:
+                    print(protections.text(), flush=True)
+                    stats = run_realtime(
+                        plant, bus, wait_for_ecu_s=args.start_timeout, stop=stop, control=control
+                    )
+                if plant.realtime is not None:
+                    plant.realtime["protections"] = protections.as_dict()
                 line = _period_line(stats)
                 if line:
                     print(line, flush=True)

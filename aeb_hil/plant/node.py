@@ -175,6 +175,7 @@ class PlantNode:
         self.end_reason: str | None = None
         self.tap: Callable[[can.Message, int], Any] | None = None  # sees every frame sent
         self.realtime: dict[str, Any] | None = None  # realtime timing, set by the realtime loop
+        self.lockstep: dict[str, Any] | None = None  # lockstep timing, set by the lockstep loop
         self.trace_frames: int | None = None
         self._pose_k = -1
         self._poses_cache = (self.ego_start, self.target_start)
@@ -456,6 +457,7 @@ class PlantNode:
             "dut_faults": self.monitor.as_list(),
             "invalid_reasons": self.bench.as_list(),
             "realtime": self.realtime,
+            "lockstep": self.lockstep,
             "trace_frames": self.trace_frames,
         }
 

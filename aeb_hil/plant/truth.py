@@ -54,24 +54,24 @@ TRUTH_KEYS = (
 
 
 class TruthRecorder:
-    """Samples of :data:`TRUTH_KEYS`, one per plant step, in order."""
+    """Samples of :data:`TRUTH_KEYS`, one per plant step, in order (kept as rows: one append
+    per step, turned into columns once, at the end)."""
 
     def __init__(self) -> None:
-        self._columns: tuple[list[float], ...] = tuple([] for _ in TRUTH_KEYS)
+        self._rows: list[tuple[float, ...]] = []
 
     def record(self, *values: float) -> None:
         """One sample: the values of :data:`TRUTH_KEYS`, in that order."""
-        for column, value in zip(self._columns, values, strict=True):
-            column.append(value)
+        if len(values) != len(TRUTH_KEYS):
+            raise ValueError(f"a sample has {len(TRUTH_KEYS)} values, got {len(values)}")
+        self._rows.append(values)
 
     def __len__(self) -> int:
-        return len(self._columns[0])
+        return len(self._rows)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {
-            key: np.asarray(column, dtype=float)
-            for key, column in zip(TRUTH_KEYS, self._columns, strict=True)
-        }
+        table = np.asarray(self._rows, dtype=float).reshape(len(self._rows), len(TRUTH_KEYS))
+        return {key: np.ascontiguousarray(table[:, i]) for i, key in enumerate(TRUTH_KEYS)}
 
     def save(self, path: Path, meta: Mapping[str, Any]) -> None:
         data: dict[str, Any] = self.arrays()

@@ -48,6 +48,11 @@ def test_inprocess_and_lockstep_compute_the_same_numbers(system: str) -> None:
     lockstep = run(Scenario(**{**scenario.to_dict(), "mode": "lockstep"})).record
     assert lockstep["mode"] == "lockstep"
     _same_numbers(inprocess, lockstep)
+    # issue 14: how the lockstep run spent its wall time (one exchange per 10 ms tick)
+    timing = lockstep["lockstep"]
+    assert timing["ticks"] == pytest.approx(lockstep["duration_s"] * 100, abs=1)
+    assert 0 < timing["exchange_p50_ms"] <= timing["exchange_p99_ms"]
+    assert timing["stepping_s"] > 0 and timing["sim_per_stepping"] > 0
 
 
 def _hil(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
@@ -91,6 +96,8 @@ def test_realtime_gives_the_same_verdict_as_inprocess() -> None:
     assert realtime["brake_start_distance_m"] == pytest.approx(
         reference["brake_start_distance_m"], abs=1.0
     )
+    # issue 14: the result says how the plant's loop was protected (default --rt auto)
+    assert realtime["realtime"]["protections"]["gc"] == "frozen, off in the loop"
 
 
 def test_external_dut_gets_the_same_verdict_as_the_builtin_ecu(tmp_path: Path) -> None:

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from aeb_hil.ecu_emulator.friction import (
     DRY_ASPHALT,
@@ -27,6 +29,7 @@ from aeb_hil.ecu_emulator.friction import (
     FrictionEstimator,
     FrictionEstimatorParams,
     FrictionMeasurement,
+    SpeedBiasKalman,
     burckhardt_mu,
 )
 
@@ -517,3 +520,47 @@ def test_friction_is_forgotten_after_memory() -> None:
     assert all(a >= b for a, b in itertools.pairwise(conf))  # decays with age
     assert conf[-1] < 0.2 * conf[0]
     assert not out[-1].known and out[-1].mu is None
+
+
+# ------------------------------------------------------------------------------------------
+# The 2x2 filter written out is filterpy's KalmanFilter (issue 14: same equations, floats)
+# ------------------------------------------------------------------------------------------
+_STEP = st.tuples(
+    st.floats(1e-3, 0.2),  # dt
+    st.floats(-12.0, 5.0),  # measured acceleration
+    st.floats(0.0, 40.0),  # wheel-speed reference
+    st.floats(1e-4, 50.0),  # its variance
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    v0=st.floats(0.0, 40.0),
+    p0=st.floats(1e-3, 10.0),
+    steps=st.lists(_STEP, min_size=1, max_size=60),
+)
+def test_the_written_out_filter_is_filterpys_kalman_filter(
+    v0: float, p0: float, steps: list[tuple[float, float, float, float]]
+) -> None:
+    from filterpy.kalman import KalmanFilter
+
+    reference = KalmanFilter(dim_x=2, dim_z=1)
+    reference.x = np.array([[v0], [0.0]])
+    reference.P = np.diag([p0, 0.25])
+    reference.H = np.array([[1.0, 0.0]])
+    ours = SpeedBiasKalman(p0, 0.25)
+    ours.v = v0
+    for dt, ax, z, r in steps:
+        q_v, q_b = (PARAMS.accel_noise_std_mps2 * dt) ** 2, PARAMS.bias_walk_mps2_per_sqrt_s**2 * dt
+        reference.predict(
+            u=np.array([[ax]]),
+            B=np.array([[dt], [0.0]]),
+            F=np.array([[1.0, -dt], [0.0, 1.0]]),
+            Q=np.diag([q_v, q_b]),
+        )
+        ours.predict(dt, ax, q_v, q_b)
+        reference.update(np.array([[z]]), R=np.array([[r]]))
+        ours.update(z, r)
+        got = np.array([[ours.v, ours.b], [ours.p00, ours.p01], [ours.p10, ours.p11]])
+        want = np.array([[reference.x[0, 0], reference.x[1, 0]], reference.P[0], reference.P[1]])
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)

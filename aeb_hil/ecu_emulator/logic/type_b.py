@@ -10,8 +10,9 @@ when ``|a(T)| >= a_max·μ·g − a_tuned``.
 Closed-form reduction used here: ``v(T) = 0`` gives ``e^{αT} = 1 + x`` with ``x = α·v0/b``;
 then ``s(T) = (v0²/b)·h(x)`` with ``h(x) = ((1+x)·ln(1+x) − x)/x²``, which decreases strictly
 from 1/2 (x → 0, constant deceleration b) to 0 (x → ∞). So ``s(T) = d`` has exactly one root
-``x > 0`` iff ``0 < d < v0²/(2b)``; it is found with ``scipy.optimize.brentq`` on a bracket that
-is grown by doubling up to ``x_max``. Then ``α = x·b/v0``, ``T = ln(1+x)/α``,
+``x > 0`` iff ``0 < d < v0²/(2b)``; it is found with ``scipy.optimize.brentq`` (imported on
+first use, or by :func:`warm_up`: scipy is 0.3 s of start-up the other systems do not need) on a
+bracket that is grown by doubling up to ``x_max``. Then ``α = x·b/v0``, ``T = ln(1+x)/α``,
 ``|a(T)| = b·(1+x) = b + α·v0``. No exponential is evaluated in the solve (no overflow); the
 one ``exp`` in the request is guarded. No solution → ``None``, never an exception.
 
@@ -68,9 +69,9 @@ Design choices (documented):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-
-from scipy.optimize import brentq
+from typing import Any
 
 from aeb_hil.dbc.enums import AebStage, AebState, AebTrigger
 from aeb_hil.units import GRAVITY_MPS2
@@ -153,6 +154,17 @@ def profile_stop_distance_m(
     return speed_mps * speed_mps / initial_decel_mps2 * _h(x)
 
 
+def _brentq() -> Callable[..., Any]:
+    from scipy.optimize import brentq
+
+    return brentq
+
+
+def warm_up() -> None:
+    """Import the solver now (a realtime ECU must not pay for it in its first braking tick)."""
+    _brentq()
+
+
 def solve_exp_profile(
     speed_mps: float, distance_m: float, initial_decel_mps2: float, x_max: float = 1e6
 ) -> ExpProfile | None:
@@ -174,7 +186,7 @@ def solve_exp_profile(
         if hi > x_max:
             return None
     try:
-        x = float(brentq(lambda q: _h(q) - y, 0.0, hi, xtol=1e-12, rtol=1e-12, maxiter=200))
+        x = float(_brentq()(lambda q: _h(q) - y, 0.0, hi, xtol=1e-12, rtol=1e-12, maxiter=200))
     except (ValueError, RuntimeError):
         return None
     if not x > 0.0:
@@ -287,7 +299,7 @@ def level_for_final_decel(
         if hi > x_max:
             return None
     try:
-        x = float(brentq(lambda q: _q(q) - y, 0.0, hi, xtol=1e-12, rtol=1e-12, maxiter=200))
+        x = float(_brentq()(lambda q: _q(q) - y, 0.0, hi, xtol=1e-12, rtol=1e-12, maxiter=200))
     except (ValueError, RuntimeError):
         return None
     if not x > 0.0:
