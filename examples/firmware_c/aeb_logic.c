@@ -41,6 +41,7 @@ void aeb_logic_init(aeb_state_t *state)
     state->hold_elapsed_s = 0.0;
     state->throttle_cut = false;
     state->absent_s = 0.0;
+    state->band = -1;
 }
 
 /* --- activation criteria (paper, "Current System Architecture") --------------------------- */
@@ -171,13 +172,21 @@ bool aeb_threat_present(const aeb_radar_object_t *objects, size_t n, double ego_
  * braking started, which also times the 300 ms Level A of the middle band: when the speed only
  * enters that band later in the braking, the 300 ms have usually elapsed and Level B follows
  * at once (emulator staged_level). */
-static void staged_level(double speed_mps, double brake_time_s, uint8_t *stage,
-                         double *decel_mps2)
+/* Speed band (0: above v_a, 1: (v_b, v_a], 2: at or below v_b); within one braking it only
+ * moves towards lower speeds (the ESC reference speed dips and recovers under ABS; the ego
+ * cannot speed up with the throttle cut). Emulator: radar_aeb.speed_band. */
+static int speed_band(double speed_mps, int previous)
 {
-    if (speed_mps <= AEB_SPEED_B_MPS) {
+    int band = speed_mps <= AEB_SPEED_B_MPS ? 2 : (speed_mps <= AEB_SPEED_A_MPS ? 1 : 0);
+    return band > previous ? band : previous;
+}
+
+static void staged_level(int band, double brake_time_s, uint8_t *stage, double *decel_mps2)
+{
+    if (band == 2) {
         *stage = STAGE_C;
         *decel_mps2 = AEB_LEVEL_C_MPS2;
-    } else if (speed_mps <= AEB_SPEED_A_MPS) {
+    } else if (band == 1) {
         if (brake_time_s + AEB_TIME_EPS_S < AEB_STAGE_A_TIME_S) {
             *stage = STAGE_A; /* Level A for 300 ms ... */
             *decel_mps2 = AEB_LEVEL_A_MPS2;
@@ -206,7 +215,7 @@ static void set_idle(aeb_outputs_t *out, uint8_t mode, bool warning)
 /* speed_mps = current ego speed. AEB_STAGE_FROM_START_SPEED 0: the stage is re-evaluated from
  * it every tick (A -> B -> C as the ego slows; emulator stage_from_start_speed = False);
  * 1: the stage is chosen once, from the speed at brake start. */
-static void set_braking(const aeb_state_t *state, double speed_mps, aeb_outputs_t *out)
+static void set_braking(aeb_state_t *state, double speed_mps, aeb_outputs_t *out)
 {
     uint8_t stage;
     double decel;
@@ -216,7 +225,8 @@ static void set_braking(const aeb_state_t *state, double speed_mps, aeb_outputs_
 #else
     const double select_mps = speed_mps;
 #endif
-    staged_level(select_mps, state->brake_time_s, &stage, &decel);
+    state->band = speed_band(select_mps, state->band);
+    staged_level(state->band, state->brake_time_s, &stage, &decel);
     out->brake_request_active = decel > 0.0;
     out->warning_request = true; /* the warning stays on throughout braking */
     out->decel_request_mps2 = decel;
@@ -303,6 +313,7 @@ void aeb_logic_step(aeb_state_t *state, const aeb_inputs_t *in, double dt_s, aeb
             state->brake_time_s = 0.0;
             state->start_speed_mps = speed;
             state->throttle_cut = true;
+            state->band = -1;
             set_braking(state, speed, out);
         } else {
             state->mode = warn ? STATE_WARNING : STATE_STANDBY;

@@ -42,6 +42,8 @@ typedef struct {
     double hold_elapsed_s;  /* time spent in HOLD */
     bool throttle_cut;      /* latched when braking starts, released back in STANDBY */
     double absent_s;        /* BRAKING: how long no object has crossed the ego's path */
+    int band;               /* BRAKING: speed band of the last tick (0 high, 1 middle, 2 low),
+                             * -1 before the first: it only moves towards lower speeds */
 } aeb_state_t;
 
 typedef struct {

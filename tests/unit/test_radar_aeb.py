@@ -163,3 +163,48 @@ def test_generic_trigger_is_reported() -> None:
 def test_params_validation(kwargs: dict[str, float], field: str) -> None:
     with pytest.raises(ValueError, match=field):
         RadarAebParams(**kwargs)  # type: ignore[arg-type]
+
+
+# --- issue 17: the speed band only moves towards lower speeds within one braking -----------
+def _braking_request(speeds_kmh: list[float]) -> list[float]:
+    """The deceleration request at each cycle of one braking with the given speed readings."""
+    state, out = step_staged(
+        StagedState(),
+        StagedInputs(True, speeds_kmh[0] * KMH, AebTrigger.TTC_RADAR, True),
+        P,
+        DT,
+    )
+    requests = [out.decel_request_mps2]
+    for v in speeds_kmh[1:]:
+        state, out = step_staged(state, StagedInputs(True, v * KMH, AebTrigger.NONE, True), P, DT)
+        requests.append(out.decel_request_mps2)
+    return requests
+
+
+@pytest.mark.parametrize(
+    ("speeds_kmh", "expected"),
+    [
+        # the reading dips under v_b (20 km/h) and comes back: Level C stays
+        ([30.0] * 31 + [19.5, 26.8, 25.0], [A] * 30 + [B, C, C, C]),
+        # under ABS the reading wobbles about v_a (40 km/h): Level B stays once it began
+        ([45.0, 45.0] + [39.0] * 30 + [41.0, 39.5, 42.0], [A] * 30 + [B] * 5),
+    ],
+    ids=["dip-under-v_b", "wobble-about-v_a"],
+)
+def test_a_speed_reading_that_rises_does_not_drop_the_stage(
+    speeds_kmh: list[float], expected: list[float]
+) -> None:
+    assert _braking_request(speeds_kmh) == expected
+
+
+def test_a_new_braking_starts_from_the_speed_again() -> None:
+    state, _ = step_staged(
+        StagedState(), StagedInputs(True, 15 * KMH, AebTrigger.TTC_RADAR, True), P, DT
+    )
+    assert state.band is not None  # braking in the low band ...
+    state, _ = step_staged(state, StagedInputs(True, 0.0, AebTrigger.NONE, False), P, DT)
+    while state.mode == AebState.HOLD:
+        state, _ = step_staged(state, StagedInputs(True, 0.0, AebTrigger.NONE, False), P, DT)
+    # ... a later braking at 50 km/h is Level A of the high band, not Level C
+    _, out = step_staged(state, StagedInputs(True, 50 * KMH, AebTrigger.TTC_RADAR, True), P, DT)
+    assert (out.stage, out.decel_request_mps2) == (AebStage.LEVEL_A, A)

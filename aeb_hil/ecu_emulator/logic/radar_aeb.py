@@ -100,18 +100,46 @@ class RadarAebParams:
             raise ValueError("hold_pedal_cmd must be in [0, 1]")
 
 
-def staged_level(
-    speed_mps: float, time_since_start_s: float, params: RadarAebParams
+BAND_HIGH, BAND_MIDDLE, BAND_LOW = 0, 1, 2  # above v_a, (v_b, v_a], at or below v_b
+
+
+def speed_band(speed_mps: float, params: RadarAebParams, previous: int | None = None) -> int:
+    """The speed band of the staged scheme. With ``previous`` (the band of the last cycle of the
+    same braking) the band only moves towards lower speeds: the ego cannot speed up while the
+    AEB brakes with the throttle cut, so a higher reading is the measurement, not the car. The
+    ESC's reference speed dips and recovers by up to 7 km/h under ABS on a wet road, which made
+    the request flip between levels in 10 ms blips (issue 17: 8 <-> 3.5 m/s^2 at 40 km/h and
+    10 <-> 8 at 20 km/h); a hysteresis smaller than that dip would not stop it."""
+    band = (
+        BAND_LOW
+        if speed_mps <= params.speed_b_mps
+        else BAND_MIDDLE
+        if speed_mps <= params.speed_a_mps
+        else BAND_HIGH
+    )
+    return band if previous is None else max(band, previous)
+
+
+def band_level(
+    band: int, time_since_start_s: float, params: RadarAebParams
 ) -> tuple[AebStage, float]:
-    """Stage and requested deceleration of the velocity-staged scheme (figure "Scheme of
-    Commercial AEB Logic"). ``speed_mps`` is the speed that selects the stage."""
-    if speed_mps <= params.speed_b_mps:
+    """Stage and requested deceleration of a speed band (figure "Scheme of Commercial AEB
+    Logic"): Level C low, Level A for 300 ms after brake start then B in the middle, A high."""
+    if band == BAND_LOW:
         return AebStage.LEVEL_C, params.level_c_mps2
-    if speed_mps <= params.speed_a_mps:
+    if band == BAND_MIDDLE:
         if time_since_start_s + _TIME_EPS_S < params.stage_a_time_s:
             return AebStage.LEVEL_A, params.level_a_mps2
         return AebStage.LEVEL_B, params.level_b_mps2
     return AebStage.LEVEL_A, params.level_a_mps2
+
+
+def staged_level(
+    speed_mps: float, time_since_start_s: float, params: RadarAebParams
+) -> tuple[AebStage, float]:
+    """Stage and requested deceleration of the velocity-staged scheme for a speed (no history:
+    the prediction of a braking distance, where the speed only falls)."""
+    return band_level(speed_band(speed_mps, params), time_since_start_s, params)
 
 
 def radar_trigger(ttc_s: float | None, params: RadarAebParams) -> tuple[bool, bool]:
@@ -131,6 +159,7 @@ class StagedState:
     start_speed_mps: float = 0.0  # ego speed when braking started
     hold_elapsed_s: float = 0.0  # time spent in HOLD
     absent_s: float = 0.0  # BRAKING: how long the threat has been gone
+    band: int | None = None  # BRAKING: the speed band of the last cycle (hysteresis)
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,8 +209,7 @@ def step_staged(
         absent = 0.0 if inputs.threat_present else state.absent_s + dt_s
         if absent + _TIME_EPS_S >= params.release_after_s and not inputs.threat_present:
             return StagedState(), _idle_outputs(AebState.STANDBY)  # the threat is gone
-        new = replace(state, brake_time_s=brake_time, absent_s=absent)
-        return new, _braking_outputs(new, speed, params)
+        return _braking(replace(state, brake_time_s=brake_time, absent_s=absent), speed, params)
 
     # STANDBY or WARNING
     if inputs.trigger != AebTrigger.NONE and speed >= params.standstill_speed_mps:
@@ -191,15 +219,20 @@ def step_staged(
             brake_time_s=0.0,
             start_speed_mps=speed,
         )
-        return new, _braking_outputs(new, speed, params)
+        return _braking(new, speed, params)
     mode = AebState.WARNING if inputs.warning else AebState.STANDBY
     return StagedState(mode=mode), _idle_outputs(mode, warning=inputs.warning)
 
 
-def _braking_outputs(state: StagedState, speed_mps: float, params: RadarAebParams) -> StagedOutputs:
+def _braking(
+    state: StagedState, speed_mps: float, params: RadarAebParams
+) -> tuple[StagedState, StagedOutputs]:
+    """The braking request of this cycle, and the state with the band it used."""
     select = state.start_speed_mps if params.stage_from_start_speed else speed_mps
-    stage, decel = staged_level(select, state.brake_time_s, params)
-    return StagedOutputs(decel, AebState.BRAKING, stage, state.trigger, True, True)
+    band = speed_band(select, params, state.band)
+    stage, decel = band_level(band, state.brake_time_s, params)
+    new = replace(state, band=band)
+    return new, StagedOutputs(decel, AebState.BRAKING, stage, state.trigger, True, True)
 
 
 def step_radar_aeb(
