@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -36,11 +37,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:
+        return _reader_gone()
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
     except USER_ERRORS as exc:
         return report_error(exc, args.debug)
+
+
+def _reader_gone() -> int:
+    """The reader of our output went away (``hil trace decode run.log | head``): stop quietly,
+    as the can-utils do, and keep Python's final flush of stdout from raising again."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return 0
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from aeb_hil.hil_runner.sweep import (
     summarise,
     sweep,
 )
+from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S
 
 TRACE_SUFFIXES = (".log", ".asc", ".blf")
 SERIES_STEP_S = 0.01  # time series in the result JSON are decimated to the ECU period
@@ -59,6 +60,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--variant", choices=VARIANTS, default="collision", help="target motion")
     p.add_argument("--gnss-outage-s", type=float, default=None, help="GNSS silent from then on")
     p.add_argument("--radar-dropout", choices=RADARS, default=None, help="a radar sends nothing")
+    p.add_argument(
+        "--lead-s",
+        type=float,
+        default=DEFAULT_LEAD_TIME_S,
+        metavar="S",
+        help="time to the nominal impact at the start, at constant speeds (Euro NCAP's initial "
+        "TTC; default %(default)g s); a brake request in the first second makes the run INVALID",
+    )
     p.add_argument(
         "--kill",
         default=None,
@@ -162,6 +171,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         variant=args.variant,
         gnss_outage_s=args.gnss_outage_s,
         radar_dropout=args.radar_dropout,
+        lead_s=args.lead_s,
     )
     external = args.dut == "external"
     if args.dut_cmd and not external:
@@ -207,6 +217,33 @@ def exit_status(record: dict[str, Any]) -> int:
     return EXIT_INVALID if record.get("verdict") == "INVALID" else 0
 
 
+def _braking_text(r: dict[str, Any]) -> str:
+    """Where the brakes acted and where the ego ended, in the distances the JSON gives: to the
+    conflict point (where the paths cross) and to the near edge of the target's path."""
+    start = r.get("brake_start_distance_m")
+    head = (
+        f"braking started {start:.1f} m before the conflict point"
+        if start is not None
+        else "the brakes never acted for the DUT"
+    )
+    stop, entry = r.get("stop_distance_m"), r.get("path_entry_speed_kph")
+    if stop is not None:
+        tail = f"stopped {stop:.2f} m before the target's path"
+    elif entry is not None:
+        tail = f"entered the target's path at {entry:.1f} km/h" + (
+            "" if r.get("collision") else " (no contact: the target had gone)"
+        )
+    elif r.get("end_speed_kph") is not None and r.get("end_distance_to_path_m") is not None:
+        speed, gap = r["end_speed_kph"], r["end_distance_to_path_m"]
+        tail = (
+            f"still at {speed:.1f} km/h {gap:.2f} m before the target's path when the run "
+            f"ended ({r.get('end_reason') or 'end'})"
+        )
+    else:
+        tail = "did not stop before the run ended"
+    return f"{head}, {tail}"
+
+
 def format_verdict(r: dict[str, Any]) -> str:
     def num(value: Any, fmt: str) -> str:
         return "-" if value is None else format(value, fmt)
@@ -221,8 +258,7 @@ def format_verdict(r: dict[str, Any]) -> str:
         f"  {'collision' if r['collision'] else 'no collision'}, impact speed "
         f"{r['impact_speed_kph']:.1f} km/h, min gap {r['min_gap_m']:.2f} m, "
         f"AEB {'activated' if r['aeb_activated'] else 'not activated'}",
-        f"  braking started {num(r['brake_start_distance_m'], '.1f')} m before the conflict "
-        f"point, stopped {num(r['stop_distance_m'], '.2f')} m short of the target's path",
+        f"  {_braking_text(r)}",
         f"  peak decel {r['peak_decel_mps2']:.2f} m/s^2, peak jerk {r['peak_jerk_mps3']:.0f} "
         f"m/s^3, {r['duration_s']:.2f} s simulated ({r.get('end_reason', '')})",
     ]

@@ -14,7 +14,7 @@ from typing import Any
 
 from aeb_hil.dbc.enums import SYSTEM_NAMES
 from aeb_hil.plant.config import GnssModeName, PlantConfig, Radar, Variant
-from aeb_hil.plant.world import Field
+from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S, Field
 from aeb_hil.units import kph_to_mps
 
 SYSTEMS = tuple(SYSTEM_NAMES)
@@ -39,6 +39,7 @@ _SCENARIO_NAME = {
     "loss": "loss",
     "gnss_outage_s": "gnss_outage_s",
     "offset_s": "offset_s",
+    "lead_time_s": "lead_s",
 }
 
 
@@ -60,6 +61,7 @@ class Scenario:
     max_duration_s: float = 30.0
     variant: str = "collision"
     offset_s: float = 1.5  # ahead/behind: how much earlier/later the target crosses
+    lead_s: float = DEFAULT_LEAD_TIME_S  # time to the nominal impact at the start
     gnss_outage_s: float | None = None  # GNSS (ego and V2V) silent from this time on
     radar_dropout: str | None = None  # this radar sends nothing
     label: str = ""  # free text carried into the result (e.g. the fault of a faults sweep)
@@ -118,6 +120,7 @@ class Scenario:
             offset_s=self.offset_s,
             gnss_outage_s=self.gnss_outage_s,
             radar_dropout=self.radar_dropout,
+            lead_time_s=self.lead_s,
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -28,7 +28,7 @@ from aeb_hil.dbc.secoc import FreshnessStore, load_key
 from aeb_hil.ecu_emulator.logic.ecu import EcuParams
 from aeb_hil.ecu_emulator.node import EcuNode, make_params
 from aeb_hil.hil_runner.scenario import Scenario
-from aeb_hil.hil_runner.verdict import judge, outcome
+from aeb_hil.hil_runner.verdict import judge, outcome, setup_problems
 from aeb_hil.plant.node import PlantNode
 
 RECORD_META_KEYS = (
@@ -66,6 +66,8 @@ def result_record(
         [*truth.get("dut_faults", ()), *dut_faults], key=lambda f: float(f.get("t_s", 0.0))
     )
     invalid = [*truth.get("invalid_reasons", ()), *invalid_reasons]
+    if scenario.variant == "collision":
+        invalid += setup_problems(verdict, scenario.lead_s)
     result, reason = outcome(
         bool(verdict["collision"]),
         faults,

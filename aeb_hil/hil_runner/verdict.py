@@ -10,9 +10,14 @@ Definitions (docs/architecture.md, "Judging a run"):
   applied (a request flag that moved no brake is not an activation);
 - brake_start_distance_m: ego front to the conflict point (crossing of the two paths) at that
   step (null if never); request_start_distance_m: the same where the DUT first set
-  ``BrakeRequestActive`` (what it asked for, not what happened);
+  ``BrakeRequestActive`` (what it asked for, not what happened), request_start_s its time;
 - stop_distance_m: ego front to the near edge of the target's swept path when the ego came to
   rest (positive = stopped short of it; null if it did not stop before reaching it);
+- path_entry_speed_kph: ego speed when its front entered the target's swept path (null if it
+  never did): a run without contact can still have crossed into the conflict zone, after the
+  target had gone;
+- end_speed_kph, end_distance_to_path_m: the ego's speed and its front's distance to the near
+  edge of the target's path when the run ended (negative: past that edge);
 - peak_decel_mps2, peak_jerk_mps3: of the ego's longitudinal motion, jerk taken on the
   acceleration averaged over 10 ms windows (the IMU rate) so that ABS pressure cycles show but
   single-step integration noise does not.
@@ -116,6 +121,7 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
     front_to_path = np.asarray(truth["ego_front_to_path_m"], dtype=float)
     requested = np.flatnonzero(np.asarray(truth["brake_request_active"], dtype=bool))
     request_start = float(front_to_conflict[requested[0]]) if requested.size else None
+    request_start_s = float(t[requested[0]]) if requested.size else None
     activated = _activation_index(truth)
     brake_start = float(front_to_conflict[activated]) if activated is not None else None
 
@@ -124,6 +130,10 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
     if stopped.size and (not collision or stopped[0] < hit[0]):
         d = float(front_to_path[stopped[0]])
         stop_distance = d if d >= 0.0 else None
+    end_front_to_path = float(front_to_path[-1]) if front_to_path.size else None
+    end_speed_kph = mps_to_kph(float(ego_speed[-1])) if ego_speed.size else None
+    entered = np.flatnonzero(front_to_path < 0.0)
+    path_entry_speed_kph = mps_to_kph(float(ego_speed[entered[0]])) if entered.size else None
 
     accel = np.asarray(truth["ego_accel_mps2"], dtype=float)
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.001
@@ -144,11 +154,34 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
         "aeb_activated": activated is not None,
         "brake_start_distance_m": brake_start,
         "request_start_distance_m": request_start,
+        "request_start_s": request_start_s,
         "stop_distance_m": stop_distance,
+        "path_entry_speed_kph": path_entry_speed_kph,
+        "end_speed_kph": end_speed_kph,
+        "end_distance_to_path_m": end_front_to_path,
         "peak_decel_mps2": peak_decel,
         "peak_jerk_mps3": peak_jerk,
         "duration_s": float(t[-1]) if t.size else 0.0,
     }
+
+
+SETUP_TRIGGER_S = 1.0  # a brake request earlier than this says the run started too close
+
+
+def setup_problems(verdict: Mapping[str, Any], lead_s: float) -> list[str]:
+    """Why the run's set-up, not the DUT, decided its result: a brake request in the first
+    :data:`SETUP_TRIGGER_S` of a collision course means the run started inside the DUT's trigger
+    range, so where it braked is where the run began (a published braking distance would be the
+    start distance)."""
+    t = verdict.get("request_start_s")
+    if t is None or t >= SETUP_TRIGGER_S:
+        return []
+    d = verdict.get("request_start_distance_m")
+    where = f", {d:.1f} m before the conflict point" if d is not None else ""
+    return [
+        f"set-up: the DUT asked to brake {t:.2f} s into the run{where}: the run started inside "
+        f"its trigger range; start earlier (--lead-s, now {lead_s:g} s)"
+    ]
 
 
 def outcome(

@@ -15,7 +15,7 @@ from enum import StrEnum
 from typing import Any
 
 from aeb_hil.plant import vehicle
-from aeb_hil.plant.world import Field, ScenarioParams
+from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S, Field, ScenarioParams
 from aeb_hil.units import kph_to_mps
 
 RUN_ID_MAX = 0xFFFF  # HIL_Tick.RunId is 16 bits
@@ -70,6 +70,7 @@ class PlantConfig:
     gnss_outage_s: float | None = None  # GNSS (ego and V2V) silent from this time on
     radar_dropout: str | None = None  # this radar sends nothing
     run_id: int = 0  # HIL_Tick.RunId of this run (lockstep): answers must carry it
+    lead_time_s: float = DEFAULT_LEAD_TIME_S  # time to the nominal impact at the start
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and 0.0 < self.mu <= MU_MAX):
@@ -113,6 +114,7 @@ class PlantConfig:
             ego_speed_mps=self.ego_speed_mps,
             target_speed_mps=self.target_speed_mps,
             field=Field(self.field),
+            lead_time_s=self.lead_time_s,
             ego_length_m=vp.length_m,
             ego_width_m=vp.width_m,
             target_length_m=vp.length_m,

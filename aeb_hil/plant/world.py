@@ -42,7 +42,8 @@ from aeb_hil.plant.geometry import (
 
 MAX_SPEED_MPS = 200.0 / 3.6  # brief: speeds limited to 0-200 km/h
 MIN_LEAD_TIME_S = 4.0  # brief: the ego starts at least 4 s before the impact point
-DEFAULT_LEAD_TIME_S = 5.0  # brief default
+DEFAULT_LEAD_TIME_S = 8.0  # Euro NCAP CCCscp: initial TTC 8 s (was 5 s: Type B at 60 km/h on
+# a wet road then triggered at the start, so its "braking distance" was the start distance)
 MIN_CROSSING_ANGLE_RAD = math.radians(30.0)
 """Beyond 30-150 deg it is a merge, not a crossing, and the centre-of-side construction (1/sin)
 degenerates. The paper's activation window (45-135 deg) lies inside, so sweeps can still probe

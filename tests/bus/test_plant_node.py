@@ -65,7 +65,10 @@ def drive(config: PlantConfig, *, script_ecu: bool = True, stop_commands_at_s: f
 
 @pytest.fixture(scope="module")
 def braking_run():
-    return drive(PlantConfig(ego_speed_mps=50 / 3.6, target_speed_mps=20 / 3.6, seed=3))
+    # the scripted ECU brakes at BRAKE_ON_S: a 5 s lead keeps the target in radar range by then
+    return drive(
+        PlantConfig(ego_speed_mps=50 / 3.6, target_speed_mps=20 / 3.6, seed=3, lead_time_s=5.0)
+    )
 
 
 def test_every_frame_valid_and_at_its_dbc_rate(braking_run) -> None:

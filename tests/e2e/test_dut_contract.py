@@ -73,8 +73,10 @@ def test_a_misbehaving_ecu_fails_with_its_fault(tmp_path: Path, mode: str, fault
     assert FAULTS[fault] <= kinds, record["dut_faults"]
     assert proc.stdout.startswith("FAIL: DUT fault ")
     first = min(f["t_s"] for f in record["dut_faults"])
-    # it misbehaves 0.2 s after it starts braking; braking started about 1.9 s before impact
-    assert 2.0 < first < 4.5, record["dut_faults"]
+    # it misbehaves 0.2 s after it starts braking: detected within the 30 ms timeout, or the
+    # runner's 10 ms poll of an exited process (plus its lateness in realtime)
+    after_braking = first - record["request_start_s"]
+    assert 0.15 < after_braking < 0.6, (after_braking, record["dut_faults"])
 
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])

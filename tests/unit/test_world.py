@@ -61,7 +61,7 @@ PAPER_SPEEDS_KMH = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0)  # the paper's 5-60 km/h 
         ({"ego_width_m": 0.0}, "ego_width_m"),
         ({"target_length_m": -4.4}, "target_length_m"),
         # a target this slow would start inside the ego's path: not a proper collision course
-        ({"target_speed_mps": 0.5}, "target_speed_mps"),
+        ({"target_speed_mps": 0.2}, "target_speed_mps"),
     ],
 )
 def test_invalid_scenarios_name_the_field(changes: dict[str, object], field_name: str) -> None:
