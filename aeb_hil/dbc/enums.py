@@ -29,6 +29,7 @@ class AebStage(IntEnum):
     LEVEL_B = 2
     LEVEL_C = 3
     TYPE_B_PROFILE = 4
+    TYPE_B_ESCALATION = 5
 
 
 class ActiveSystem(IntEnum):

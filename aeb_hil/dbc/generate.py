@@ -76,7 +76,14 @@ def num(x: float) -> str:
 # vehicle.dbc
 # ---------------------------------------------------------------------------------------------
 AEB_STATE = ((0, "Off"), (1, "Standby"), (2, "Warning"), (3, "Braking"), (4, "Hold"), (5, "Fault"))
-AEB_STAGE = ((0, "None"), (1, "LevelA"), (2, "LevelB"), (3, "LevelC"), (4, "TypeBProfile"))
+AEB_STAGE = (
+    (0, "None"),
+    (1, "LevelA"),
+    (2, "LevelB"),
+    (3, "LevelC"),
+    (4, "TypeBProfile"),
+    (5, "TypeBEscalation"),
+)
 ACTIVE_SYSTEM = ((0, "None"), (1, "Radar"), (2, "TypeA"), (3, "TypeB"))
 ACTUATION_MODE = ((0, "Pedal"), (1, "Decel"))
 AEB_TRIGGER = (

@@ -45,6 +45,14 @@ zero slip. The estimator therefore:
   - *model agreement* ``c_m = 1 - u_μ / (confidence_rel_tolerance · mu)`` where ``u_μ``
     combines the statistical standard error of the best fit and the spread of μ across the
     reference shapes, weighted by their likelihood ``exp(-ΔSSR / 2σ²)``;
+  - *identifiability* ``c_id = 1 - (μ_upper - μ) / (identifiability_tolerance · μ)``: the
+    largest μ any reference shape allows when the slips are read ``slip_offset_uncertainty``
+    (1 %) too high - the slip is measured against a filtered speed reference that is that
+    uncertain under braking. Below the peak this bound is far above the fit (data at 2-5 %
+    slip on a 0.85 road allow anything from the 0.41 of a snow shape to over 1.0 of a dry one),
+    so the confidence is 0 however well one shape fits; near and past the peak the curves are
+    flat and the bound closes on μ (issue 17: before this term the estimator reported 0.41 with
+    confidence 0.91 on a 0.85 road). ``mu_upper_bound`` reports the bound;
   - *age* ``c_a = 1 - age / memory_s``: friction is a property of the road patch, so the value
     decays after braking ends and is forgotten after ``memory_s``.
 
@@ -171,6 +179,7 @@ class FrictionEstimate:
     mu_lower_bound: float | None = None  # the road delivered at least this utilisation
     reference_curve: str | None = None  # name of the best-fitting reference shape
     force_source: str = "none"  # "tyre" (Cyber Tyre), "pressure" (fallback) or "none"
+    mu_upper_bound: float | None = None  # the largest μ the data still allow (identifiability)
 
 
 def _positive(name: str, value: float) -> None:
@@ -230,6 +239,8 @@ class FrictionEstimatorParams:
     excitation_low: float = 0.4  # e = lower bound/μ at which excitation confidence is 0
     excitation_full: float = 0.9  # … and 1 (90 % of the peak has been used)
     confidence_rel_tolerance: float = 0.2  # relative μ uncertainty at which confidence is 0
+    slip_offset_uncertainty: float = 0.01  # slip error of the speed reference (module doc)
+    identifiability_tolerance: float = 0.5  # (upper bound - μ)/μ at which confidence is 0
     mu_min: float = 0.02  # reported μ is clipped to [mu_min, mu_max]
     mu_max: float = 1.5
 
@@ -271,6 +282,7 @@ class _Fit:
     lower_bound: float
     confidence_no_age: float
     curve: str
+    upper_bound: float
 
 
 @dataclass(slots=True)
@@ -579,6 +591,7 @@ class FrictionEstimator:
             fit.lower_bound,
             fit.curve,
             source,
+            fit.upper_bound,
         )
 
     # ---------------------------------------------------------------------------------------
@@ -661,5 +674,17 @@ class FrictionEstimator:
         excitation = lower / mu
         c_e = (excitation - p.excitation_low) / (p.excitation_full - p.excitation_low)
         c_m = 1.0 - math.hypot(spread, stat) / (p.confidence_rel_tolerance * mu)
-        conf = min(max(c_e, 0.0), 1.0) * min(max(c_m, 0.0), 1.0)
-        return _Fit(mu, lower, conf, p.reference_curves[best].name)
+        upper = max(self._upper_bound(lam, y), mu)
+        c_id = 1.0 - (upper - mu) / (p.identifiability_tolerance * mu)
+        conf = min(max(c_e, 0.0), 1.0) * min(max(c_m, 0.0), 1.0) * min(max(c_id, 0.0), 1.0)
+        return _Fit(mu, lower, conf, p.reference_curves[best].name, min(upper, p.mu_max))
+
+    def _upper_bound(self, lam: FloatArray, y: FloatArray) -> float:
+        """The largest μ any reference shape gives when the slips are read
+        ``slip_offset_uncertainty`` too high (module docstring, identifiability)."""
+        shifted = np.clip(lam - self.params.slip_offset_uncertainty, 0.0, 1.0)
+        g = (self._c1 * (1.0 - np.exp(-self._c2 * shifted)) - self._c3 * shifted) * self._inv_peak
+        sgg = (g * g).sum(axis=1)
+        if not np.all(sgg > 0.0):
+            return math.inf
+        return float(np.max((g @ y) / sgg))

@@ -83,12 +83,15 @@ def ego_gnss(rx: Receiver, now_ns: int) -> logic.EgoGnss | None:
     motion = rx.fresh("GNSS_Motion", now_ns)
     if not (pos and motion and pos["FixType"] != 0):
         return None
+    entry = rx.latest("GNSS_Position")
+    assert entry is not None
     return logic.EgoGnss(
         x_m=float(pos["PosX"]),
         y_m=float(pos["PosY"]),
         heading_rad=float(motion["Heading"]),
         speed_mps=float(motion["Speed"]),
         accuracy_m=float(motion["Accuracy"]),
+        age_s=max(ns_to_s(now_ns) - ns_to_s(entry.rx_ns), 0.0),
     )
 
 
@@ -116,11 +119,6 @@ def remote_vehicles(rx: Receiver, now_ns: int) -> tuple[logic.RemoteVehicle, ...
 def friction_map_mu(rx: Receiver, now_ns: int) -> float | None:
     fmap = rx.fresh("V2X_FrictionMap", now_ns)
     return float(fmap["MuPotential"]) if fmap and fmap["EntryValid"] else None
-
-
-def abs_active(rx: Receiver, now_ns: int) -> bool:
-    pressure = rx.fresh("ESC_BrakePressure", now_ns)
-    return bool(pressure is not None and pressure["AbsActive"])
 
 
 def friction_measurement(

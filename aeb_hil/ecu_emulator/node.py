@@ -166,13 +166,7 @@ class EcuNode:
             flags |= FaultFlag.E2E
         if rx.security_event_within(now_ns, self._e2e_hold_ns):
             flags |= FaultFlag.SECURITY  # reported; the forged data was never used
-        self._trust, est_mu = trusted_mu(
-            self._trust,
-            self.friction,
-            inputs.abs_active(rx, now_ns),
-            now_s,
-            self.node_params.trust,
-        )
+        self._trust, tyre = trusted_mu(self._trust, self.friction, now_s, self.node_params.trust)
         return logic.EcuInputs(
             time_s=now_s,
             ego_speed_mps=ego.speed_mps,
@@ -182,7 +176,8 @@ class EcuNode:
             ego_gnss=gnss,
             remote_vehicles=remotes,
             friction_map_mu=map_mu,
-            friction_estimate_mu=est_mu,
+            friction_estimate_mu=tyre.mu,
+            friction_upper_bound_mu=tyre.upper_bound_mu,
             fault_flags=int(flags),
         )
 

@@ -37,6 +37,7 @@ RECORD_META_KEYS = (
     "brake_command_timeouts",
     "ecu_fault_flags",
     "ecu_states",
+    "ecu_stages",
 )
 
 

@@ -40,8 +40,10 @@ The controller decides once per ABS control cycle (``abs_cycle_s``, 5 ms, the lo
 production ABS/ESC units); the valves keep their last command in between. It sees the true wheel
 slip (the plant's stand-in for the ESC's reference-speed estimate) and is switched off below
 ``abs_min_speed_mps`` (real ABS stops regulating at a few km/h), so the wheels lock in the last
-metre and the vehicle stays at rest. With the defaults it cycles at about 8–10 Hz with the slip
-between ≈ 0.08 and 0.35 and uses ≈ 95–96 % of the friction potential (MFDD 8.16 m/s² at μ = 0.85
+metre and the vehicle stays at rest. With the defaults it cycles at about 6–8 Hz (slip
+up-crossings of the mid level in closed-loop 60 km/h stops at μ = 0.4: median 7.9 Hz, single
+cycles 5.2–12.7 Hz, Type A; 6.3 Hz, radar; issue 17 had counted 5.0–5.4 Hz) with the slip
+between ≈ 0.07 and 0.35 and uses ≈ 95–96 % of the friction potential (MFDD 8.16 m/s² at μ = 0.85
 and 3.90 m/s² at μ = 0.4 from 60 km/h, rolling resistance and drag included); production ABS
 reaches 85–97 % (UN ECE R13-H annex 6 only demands an adhesion utilisation ε ≥ 0.75).
 """

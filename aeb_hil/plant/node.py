@@ -34,6 +34,7 @@ from aeb_hil.bus.schedule import Schedule
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.enums import (
     ActuationMode,
+    AebStage,
     AebState,
     AuthTarget,
     EndReason,
@@ -170,6 +171,7 @@ class PlantNode:
         self.last_trigger = 0
         self.ecu_fault_flags_seen = 0
         self.ecu_states_seen: set[int] = set()
+        self.ecu_stages_seen: set[int] = set()  # AebStage of the requests while active
 
         self.k = 0
         self.end_reason: str | None = None
@@ -254,6 +256,8 @@ class PlantNode:
             if self.cmd_active and self.first_stage is None:
                 self.first_stage = int(sig["AebStage"])
             self.ecu_states_seen.add(int(sig["AebState"]))
+            if self.cmd_active:
+                self.ecu_stages_seen.add(int(sig["AebStage"]))
         elif frame.name == AEB_STATUS and frame.fresh:
             self.last_trigger = int(frame.signals["AebTrigger"])
             self.ecu_fault_flags_seen |= int(frame.signals["FaultFlags"])
@@ -454,6 +458,7 @@ class PlantNode:
                 str(f.name).lower() for f in FaultFlag if self.ecu_fault_flags_seen & f
             ],
             "ecu_states": [AebState(s).name.lower() for s in sorted(self.ecu_states_seen)],
+            "ecu_stages": [_stage_name(s) for s in sorted(self.ecu_stages_seen)],
             "dut_faults": self.monitor.as_list(),
             "invalid_reasons": self.bench.as_list(),
             "realtime": self.realtime,
@@ -463,3 +468,11 @@ class PlantNode:
 
     def save_truth(self, path: Path) -> None:
         self.recorder.save(path, self.meta())
+
+
+def _stage_name(value: int) -> str:
+    """``AebStage`` as its DBC label in kebab case (``type-b-escalation``), else the number."""
+    try:
+        return AebStage(value).name.lower().replace("_", "-")
+    except ValueError:
+        return str(value)

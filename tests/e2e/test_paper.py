@@ -24,6 +24,7 @@ from typing import Any
 import pytest
 
 import aeb_hil.ecu_emulator.logic.ecu as ecu_logic
+from aeb_hil.ecu_emulator.logic.type_b import TypeBParams
 from aeb_hil.hil_runner.scenario import Scenario
 from aeb_hil.hil_runner.sim import run
 from aeb_hil.hil_runner.sweep import grid_scenarios, sweep
@@ -103,18 +104,24 @@ def type_b_requests(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[tuple[floa
 
 
 @pytest.mark.parametrize("mu", [0.85, 0.4])
-def test_type_b_request_rises_exponentially_from_30_percent(
+def test_type_b_request_rises_smoothly_from_30_percent_and_stays_below_85_percent(
     mu: float, type_b_requests: list[tuple[float, float]]
 ) -> None:
+    """Issue 17, done when: first request after >= 1 s, peak <= 0.85 mu g, no step above the
+    jerk bound, to standstill (it used to latch to the 10 m/s^2 ceiling with 1-3 m to go)."""
     r = _run(system="type-b", mu=mu)
-    assert not r["collision"] and r["aeb_activated"]
+    assert not r["collision"] and r["aeb_activated"] and r["request_start_s"] >= 1.0
     limit = mu * G
-    profile = [q for v, q in type_b_requests if v > 5.0]  # the profile, before the last metres
-    assert len(profile) > 100
-    assert profile[0] == pytest.approx(0.3 * limit, rel=0.1)  # starts at ~30 % of mu g
+    requests = [q for _, q in type_b_requests]
+    assert len(requests) > 100
+    bound = TypeBParams().jerk_limit_mps3 * 0.01
+    assert max(abs(b - a) for a, b in itertools.pairwise(requests)) <= bound + 1e-9
+    start = next(i for i, q in enumerate(requests) if q >= 0.28 * limit)  # after the onset ramp
+    assert requests[start] == pytest.approx(0.3 * limit, rel=0.1)  # starts at ~30 % of mu g
+    profile = requests[start:]
     assert all(b >= a - 0.02 for a, b in itertools.pairwise(profile))  # rises
     assert profile[-1] > 1.4 * profile[0]
-    assert max(profile) <= 0.85 * limit  # toward 80 % of mu g, never the ceiling
+    assert max(requests) <= 0.85 * limit  # toward 80 % of mu g, never the ceiling
 
 
 def test_type_b_stops_further_from_the_intersection_than_type_a_on_the_wet_road() -> None:

@@ -138,8 +138,12 @@ def test_type_b_profile_trigger() -> None:
     o = outs[k0]
     assert o.trigger == AebTrigger.TYPE_B and o.stage == AebStage.TYPE_B_PROFILE
     assert o.active_system == ActiveSystem.TYPE_B
-    # first request: the profile start k_min·μ·g, one cycle ahead (b·e^{α·dt})
-    assert o.decel_request_mps2 == pytest.approx(params.type_b.k_min * mu * 9.81, rel=0.02)
+    # the profile starts at k_min·μ·g, reached within the jerk limit (0.25 m/s^2 per tick)
+    step = params.type_b.jerk_limit_mps3 * DT
+    assert o.decel_request_mps2 == pytest.approx(step)
+    start = params.type_b.k_min * mu * 9.81
+    ramp = math.ceil(start / step)
+    assert outs[k0 + ramp].decel_request_mps2 == pytest.approx(start, rel=0.02)
     assert o.mu_used == mu
     # the request grows along the exponential profile
     assert outs[k0 + 50].decel_request_mps2 > o.decel_request_mps2

@@ -375,7 +375,9 @@ def test_pedal_ramp_confidence_grows_with_excitation() -> None:
     first = known[0]
     assert first.mu_lower_bound is not None and first.mu_lower_bound < 0.6 * sc.mu
     assert first.confidence < 0.3  # only the low-slip part of the curve seen so far
-    assert known[-1].confidence > 0.9
+    # past the peak: above the ECU's trust threshold (0.8); the identifiability term (a 1 %
+    # slip offset still allows 0.90 on this 0.85 road) keeps it below 0.9
+    assert known[-1].confidence > 0.8
     assert known[-1].mu is not None and abs(known[-1].mu - sc.mu) <= 0.1 * sc.mu
 
 
@@ -391,6 +393,17 @@ def test_linear_region_only_gives_low_confidence_and_a_lower_bound() -> None:
         assert e.confidence < 0.4
         assert 0.3 * sc.mu < e.mu_lower_bound < 0.7 * sc.mu
         assert e.mu >= e.mu_lower_bound
+        # the data cannot tell the shapes apart: the bound stays well above the true road
+        assert e.mu_upper_bound is not None and e.mu_upper_bound > 1.2 * sc.mu
+
+
+@pytest.mark.parametrize("sc", ABS_CASES)
+def test_the_upper_bound_never_falls_below_the_road(sc: Scenario) -> None:
+    """Issue 17: the ECU caps the map with mu_upper_bound, so it must be an upper bound: a bound
+    below the real road would make Type B brake as if the road were worse than it is."""
+    _sim, ests = run_cached(sc)
+    bounds = [e.mu_upper_bound for e in ests if e.known]
+    assert bounds and all(b is not None and b >= 0.97 * sc.mu for b in bounds)
 
 
 # ------------------------------------------------------------------------------------------

@@ -12,10 +12,11 @@ from aeb_hil.ecu_emulator.logic.type_b import (
     TypeBInputs,
     TypeBParams,
     TypeBState,
-    braking_request_mps2,
+    braking_request,
     level_for_final_decel,
     predict_after_lag,
     profile_stop_distance_m,
+    rate_limited,
     solve_exp_profile,
     step_type_b,
     type_b_triggered,
@@ -110,28 +111,50 @@ def test_trigger_edge_cases() -> None:
     assert fired and prof is None
 
 
-def test_request_follows_the_profile_and_caps() -> None:
+def test_request_follows_the_profile_and_never_plans_above_the_cap() -> None:
     v, mu, dt = 60 * KMH, 0.85, 0.01
+    cap = P.a_max * mu * G
     b = P.k_min * mu * G
     d = 42.0  # about where the trigger fires at 60 km/h, μ = 0.85
-    req, prof = braking_request_mps2(v, d, b, mu, dt, P)
-    assert prof is not None and prof.final_decel_mps2 <= P.a_max * mu * G
-    assert req == pytest.approx(b * math.exp(prof.alpha_per_s * dt))
-    # Final value between a_max·μ·g and μ·g: the cap is raised, the profile is followed.
-    req, prof = braking_request_mps2(v, 19.5, 6.8, mu, dt, P)
-    assert prof is not None and P.a_max * mu * G < prof.final_decel_mps2 <= mu * G
-    assert req == pytest.approx(6.8 * math.exp(prof.alpha_per_s * dt))
-    assert req > 6.8 > P.a_max * mu * G  # not clipped at a_max·μ·g
-    # Profile would need more than μ·g: maximum at once.
-    req, prof = braking_request_mps2(v, 10.0, 2.5, mu, dt, P)
-    assert prof is not None and prof.final_decel_mps2 > mu * G
-    assert req == P.decel_ceiling_mps2
+    r = braking_request(v, d, b, mu, dt, P)
+    assert r.profile is not None and r.profile.final_decel_mps2 <= cap and not r.infeasible
+    assert r.decel_mps2 == pytest.approx(b * math.exp(r.profile.alpha_per_s * dt))
+    # The plan fell behind (its end would be above a_max·μ·g) but a constant cap still stops:
+    # re-planned to end exactly at the cap, never above it.
+    fast = TypeBParams(actuator_lag_s=0.0)
+    r = braking_request(v, 22.0, 5.0, mu, dt, fast)
+    behind = solve_exp_profile(v, 22.0, 5.0)
+    assert behind is not None and behind.final_decel_mps2 > cap
+    assert r.profile is not None and r.profile.final_decel_mps2 == pytest.approx(cap)
+    assert 5.0 < r.decel_mps2 <= cap and not r.infeasible
     # Current level already stops before the point: hold it.
-    req, prof = braking_request_mps2(10.0, 60.0, 3.0, mu, dt, P)
-    assert prof is None and req == pytest.approx(3.0)
-    # Past the stop point: ceiling.
-    req, _ = braking_request_mps2(10.0, -1.0, 2.0, mu, dt, P)
-    assert req == P.decel_ceiling_mps2
+    r = braking_request(10.0, 60.0, 3.0, mu, dt, P)
+    assert r.profile is None and r.decel_mps2 == pytest.approx(3.0) and not r.infeasible
+
+
+@pytest.mark.parametrize(
+    ("v", "d", "infeasible"),
+    [
+        (10.0, 10.0 * 10.0 / (2 * P.a_max * 0.85 * G) - P.stop_tolerance_m + 0.05, False),
+        (10.0, 10.0 * 10.0 / (2 * P.a_max * 0.85 * G) - P.stop_tolerance_m - 0.05, True),
+        (10.0, -1.0, True),  # past the stop point at speed
+        (0.5, -1.0, False),  # past it, but the rest of the stop is 2 cm: nothing to gain
+    ],
+)
+def test_escalation_only_when_a_constant_cap_overshoots_by_more_than_the_tolerance(
+    v: float, d: float, infeasible: bool
+) -> None:
+    r = braking_request(v, d, 5.0, 0.85, 0.01, TypeBParams(actuator_lag_s=0.0))
+    assert r.infeasible == infeasible
+    assert (r.decel_mps2 == P.decel_ceiling_mps2) == infeasible
+
+
+@pytest.mark.parametrize(
+    ("previous", "target", "expected"),
+    [(0.0, 2.5, 0.25), (2.0, 2.1, 2.1), (5.0, 10.0, 5.25), (5.0, 0.0, 4.75), (3.0, 3.0, 3.0)],
+)
+def test_rate_limit(previous: float, target: float, expected: float) -> None:
+    assert rate_limited(previous, target, P.jerk_limit_mps3 * 0.01) == pytest.approx(expected)
 
 
 def _inputs(
@@ -155,82 +178,95 @@ def _simulate(
     v0: float = 60 * KMH,
     lag_s: float = 0.08,
     t_end: float = 15.0,
+    speed_bias: float = 0.0,
+    after_s: float = 1.0,
 ) -> dict[str, float]:
-    """Ego on the x axis towards a conflict point at x = 0, tyre limited at μ_true·g, brake lag."""
+    """Ego on the x axis towards a conflict point at x = 0, tyre limited at μ_true·g, brake
+    lag; the function sees the speed ``speed_bias`` low while braking, and ``mu_after``
+    ``after_s`` after the brake start."""
     dt, x, v, a = 0.01, -150.0, v0, 0.0
     state = TypeBState()
     start_x: float | None = None
-    peak = 0.0
-    braked = False
+    peak = max_step = last = 0.0
+    brake_t = 0.0
+    escalated_t: float | None = None
     for _ in range(round(t_end / dt)):
-        mu = mu_after if (braked and mu_after is not None) else mu_before
-        state, out = step_type_b(state, _inputs(v, x, mu, 0.0 if x < 0 else None, a), P, dt)
+        late = start_x is not None and brake_t >= after_s and mu_after is not None
+        mu = mu_after if late else mu_before
+        seen_v = v * (1.0 - speed_bias) if start_x is not None else v
+        conflict = 0.0 if x < 0 else None
+        state, out = step_type_b(state, _inputs(seen_v, x, mu, conflict, a), P, dt)
         if out.mode == AebState.HOLD:
             break
         if out.mode == AebState.BRAKING:
-            assert out.stage == AebStage.TYPE_B_PROFILE and out.trigger == AebTrigger.TYPE_B
+            assert out.trigger == AebTrigger.TYPE_B
+            if out.stage == AebStage.TYPE_B_ESCALATION and escalated_t is None:
+                escalated_t = brake_t
             if start_x is None:
                 start_x = x
-            braked = True
+            brake_t += dt
+            max_step = max(max_step, abs(out.decel_request_mps2 - last))
+        last = out.decel_request_mps2
         peak = max(peak, out.decel_request_mps2)
         a += (min(out.decel_request_mps2, mu_true * G) - a) * (1 - math.exp(-dt / lag_s))
         v = max(v - a * dt, 0.0)
         x += v * dt
     assert start_x is not None
-    return {"start_x": start_x, "stop_x": x, "peak": peak, "v_end": v}
+    return {
+        "start_x": start_x,
+        "stop_x": x,
+        "peak": peak,
+        "v_end": v,
+        "max_step": max_step,
+        "escalated_t": math.inf if escalated_t is None else escalated_t,
+    }
 
 
+@pytest.mark.parametrize("speed_bias", [0.0, 0.02], ids=["exact-speed", "speed-2%-low"])
 @pytest.mark.parametrize("mu", [0.85, 0.4])
-def test_closed_loop_stops_before_the_point_with_known_mu(mu: float) -> None:
-    r = _simulate(mu, mu, None)
-    assert r["v_end"] < P.standstill_speed_mps  # ended in HOLD
-    assert -P.stop_margin_m - 1.0 <= r["stop_x"] <= 0.0  # stopped near the margin, before 0
-    # The re-solve compensates the brake lag; the profile may end slightly above a_max·μ·g.
-    assert r["peak"] <= 1.05 * P.a_max * mu * G
+def test_closed_loop_stops_at_the_point_smoothly(mu: float, speed_bias: float) -> None:
+    """Issue 17: the request rises from k_min·μ·g towards the end value the trigger implies
+    (a_max·μ·g − a_tuned) and never above a_max·μ·g; every step within the jerk bound; no
+    escalation. A speed read 2 % low (the ESC under braking, if nothing corrects it) makes the
+    plan look behind: the request then ends at the cap, still without a step."""
+    r = _simulate(mu, mu, None, speed_bias=speed_bias)
+    assert r["v_end"] < P.standstill_speed_mps / (1.0 - speed_bias)  # ended in HOLD
+    assert -P.stop_margin_m - P.stop_tolerance_m <= r["stop_x"] <= 0.0
+    assert r["peak"] <= P.a_max * mu * G + 1e-9
+    if speed_bias == 0.0:
+        assert r["peak"] <= P.a_max * mu * G - P.a_tuned_mps2 + 0.15 * mu * G
+    assert r["max_step"] <= P.jerk_limit_mps3 * 0.01 + 1e-9
+    assert r["escalated_t"] == math.inf
 
 
-def test_optimistic_map_mu_starts_later_and_still_stops() -> None:
+def test_optimistic_map_mu_starts_later_and_escalates_once_the_road_is_known() -> None:
     """Paper case: map μ = 0.6, real μ = 0.4. The optimistic map starts braking later than the
-    right one; its plan ends near a_max·0.6·g − a_tuned = 3.7 m/s², still inside the real 0.4·g
-    = 3.92 m/s², so the ego stops before the point with or without the Cyber Tyre estimate (the
-    estimate only lifts the cap: the profile is followed above a_max·0.4·g)."""
+    right one; once the lower μ is known (here 1 s into the braking) the plan was made for a road
+    that is not there: maximum braking, reached within the jerk bound ("the maximum possible
+    deceleration is reached as fast as possible"). Without the estimate the plan (ending at
+    a_max·0.6·g − a_tuned = 3.7 m/s², inside the real 0.4·g) is followed and still stops."""
     with_estimate = _simulate(0.4, 0.6, 0.4)
     without = _simulate(0.4, 0.6, None)
     known = _simulate(0.4, 0.4, None)
     for r in (with_estimate, without, known):
-        assert r["v_end"] < P.standstill_speed_mps and -P.stop_margin_m - 1.0 <= r["stop_x"] <= 0.0
-    assert P.a_max * 0.4 * G < with_estimate["peak"] < 0.4 * G
+        assert r["v_end"] < P.standstill_speed_mps and r["stop_x"] <= 0.0
+        assert r["max_step"] <= P.jerk_limit_mps3 * 0.01 + 1e-9
+    for r in (without, known):
+        assert -P.stop_margin_m - 1.0 <= r["stop_x"]
+    assert with_estimate["escalated_t"] == pytest.approx(1.0 + P.escalation_debounce_s, abs=0.02)
+    assert with_estimate["peak"] == P.decel_ceiling_mps2
+    assert without["escalated_t"] == known["escalated_t"] == math.inf
+    assert without["peak"] <= P.a_max * 0.6 * G
     assert with_estimate["start_x"] > known["start_x"] + 10.0  # starts braking later
     assert known["peak"] <= P.a_max * 0.4 * G  # the right map stays inside its cap
 
 
-def test_grossly_wrong_map_mu_jumps_to_maximum_braking() -> None:
-    """Map μ = 0.85 on a real 0.4: once the estimate arrives the remaining profile would need
-    more than μ·g, so the request jumps to the ceiling ("maximum possible deceleration as fast as
-    possible") and stays there."""
-    r = _simulate(0.4, 0.85, 0.4)
-    assert r["peak"] == P.decel_ceiling_mps2
-    assert r["v_end"] < P.standstill_speed_mps
-
-
-def test_replan_option_keeps_the_request_at_the_cap() -> None:
-    """Option replan_to_cap: when the profile would end above a_max·μ·g but a constant
-    a_max·μ·g still stops in time, the level is raised so that the profile ends exactly there."""
-    v, d, mu = 12.0, 16.0, 0.64
-    cap = P.a_max * mu * G
-    prof = level_for_final_decel(v, d, cap)
-    assert prof is not None and prof.final_decel_mps2 == pytest.approx(cap)
-    assert profile_stop_distance_m(v, prof.initial_decel_mps2, prof.alpha_per_s) == pytest.approx(d)
-    assert level_for_final_decel(v, v * v / (2 * cap) - 0.1, cap) is None  # constant cap too weak
-    on = TypeBParams(replan_to_cap=True, actuator_lag_s=0.0)
-    off = TypeBParams(actuator_lag_s=0.0)
-    b = 4.0  # current level whose profile ends between the cap and mu g
-    prof_b = solve_exp_profile(v, d, b)
-    assert prof_b is not None and cap < prof_b.final_decel_mps2 <= mu * G
-    req_on, p_on = braking_request_mps2(v, d, b, mu, 0.01, on)
-    req_off, _ = braking_request_mps2(v, d, b, mu, 0.01, off)
-    assert p_on is not None and p_on.final_decel_mps2 == pytest.approx(cap)
-    assert b < req_on <= cap and req_off == pytest.approx(b * math.exp(prof_b.alpha_per_s * 0.01))
+def test_a_single_low_friction_sample_does_not_escalate() -> None:
+    state, _ = step_type_b(TypeBState(), _inputs(16.0, -40.0, 0.85, 0.0), P, 0.01)
+    state, out = step_type_b(state, _inputs(15.95, -39.84, 0.3, 0.0), P, 0.01)
+    assert out.stage == AebStage.TYPE_B_PROFILE  # held, not escalated yet
+    state, out = step_type_b(state, _inputs(15.9, -39.68, 0.85, 0.0), P, 0.01)
+    assert out.stage == AebStage.TYPE_B_PROFILE and not state.max_braking
 
 
 @pytest.mark.parametrize(
@@ -284,8 +320,20 @@ def test_maximum_braking_is_latched_until_standstill() -> None:
     # Point far too close for any profile at 16 m/s: ceiling at once, then latched even when
     # the following re-solves (far point, low speed) would ask for less.
     state, out = step_type_b(TypeBState(), _inputs(16.0, -3.5, 0.85, 0.0), P, 0.01)
-    assert out.decel_request_mps2 == P.decel_ceiling_mps2 and state.max_braking
+    assert state.max_braking and out.stage == AebStage.TYPE_B_ESCALATION
+    assert out.decel_request_mps2 == pytest.approx(P.jerk_limit_mps3 * 0.01)  # jerk-limited
+    for _ in range(round(P.decel_ceiling_mps2 / (P.jerk_limit_mps3 * 0.01)) - 1):
+        state, out = step_type_b(state, _inputs(16.0, -3.5, 0.85, 0.0), P, 0.01)
+    assert out.decel_request_mps2 == pytest.approx(P.decel_ceiling_mps2)
     state, out = step_type_b(state, _inputs(5.0, -200.0, 0.85, None), P, 0.01)
     assert out.mode == AebState.BRAKING and out.decel_request_mps2 == P.decel_ceiling_mps2
     state, out = step_type_b(state, _inputs(0.0, -200.0, 0.85, None), P, 0.01)
     assert out.mode == AebState.HOLD and out.decel_request_mps2 == 0.0
+
+
+def test_level_for_final_decel_stops_in_d_and_ends_at_the_given_value() -> None:
+    v, d, a_end = 12.0, 16.0, 5.0
+    prof = level_for_final_decel(v, d, a_end)
+    assert prof is not None and prof.final_decel_mps2 == pytest.approx(a_end)
+    assert profile_stop_distance_m(v, prof.initial_decel_mps2, prof.alpha_per_s) == pytest.approx(d)
+    assert level_for_final_decel(v, v * v / (2 * a_end) - 0.1, a_end) is None  # too weak

@@ -28,9 +28,10 @@ Availability (documented choices):
   no value) makes the controller fall back to feed-forward.
 
 V2X geometry: the ego speed in the V2V tracks is the CAN vehicle speed (fresher than the 10 Hz
-GNSS speed); the ego GNSS centre is extrapolated by ``EgoGnss.age_s`` and moved to the front
-bumper (+ ``ego_length_m``/2 along the heading); each remote vehicle is extrapolated by its
-``age_s``. The activation criteria use the remote vehicle's velocity rotated into the ego frame.
+GNSS speed); the ego GNSS centre is dead-reckoned between the 10 Hz fixes with the CAN speed
+and corrected by each new fix (``ego_position.py``, a complementary filter), then moved to the
+front bumper (+ ``ego_length_m``/2 along the heading); each remote vehicle is extrapolated by
+its ``age_s``. The activation criteria use the remote vehicle's velocity rotated into the ego frame.
 
 Outputs are always within the DBC ranges: deceleration 0..15 m/s², pedal 0..1.
 """
@@ -55,6 +56,12 @@ from aeb_hil.ecu_emulator.logic.activation import (
     target_path_orthogonal,
 )
 from aeb_hil.ecu_emulator.logic.controller import ControllerParams, PiState, pi_step
+from aeb_hil.ecu_emulator.logic.ego_position import (
+    EgoPositionParams,
+    EgoPositionState,
+    GnssFix,
+    step_ego_position,
+)
 from aeb_hil.ecu_emulator.logic.merge import FunctionRequest, merge_requests
 from aeb_hil.ecu_emulator.logic.radar_aeb import (
     RadarAebParams,
@@ -115,7 +122,7 @@ class EgoGnss:  # global frame, vehicle centre
     heading_rad: float
     speed_mps: float
     accuracy_m: float
-    age_s: float = 0.0  # age of the fix; the position is extrapolated by it
+    age_s: float = 0.0  # time since the fix was received; it is moved forward by it
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,6 +137,7 @@ class EcuInputs:
     friction_map_mu: float | None
     friction_estimate_mu: float | None  # Cyber Tyre estimator; None = unknown yet
     fault_flags: int = 0  # FaultFlag bits the node detected (stale/E2E)
+    friction_upper_bound_mu: float | None = None  # the tyres have shown at most this μ
 
 
 @dataclass(frozen=True, slots=True)
@@ -162,6 +170,7 @@ class EcuParams:
     type_a: TypeAParams = field(default_factory=TypeAParams)
     type_b: TypeBParams = field(default_factory=TypeBParams)
     controller: ControllerParams = field(default_factory=ControllerParams)
+    ego_position: EgoPositionParams = field(default_factory=EgoPositionParams)
     gnss_accuracy_limit_m: float = 2.0  # assumption: RTK fix < 0.5 m (paper); 2 m = degraded
     v2x_max_age_s: float = 0.5  # assumption: older remote-vehicle states are ignored
     path_half_width_m: float = 2.5  # an object this close to the ego's line is on its path
@@ -181,6 +190,7 @@ class EcuState:
     type_a: StagedState = field(default_factory=StagedState)
     type_b: TypeBState = field(default_factory=TypeBState)
     controller: PiState = field(default_factory=PiState)
+    ego_position: EgoPositionState = field(default_factory=EgoPositionState)
 
 
 def initial_state(params: EcuParams) -> EcuState:
@@ -332,6 +342,7 @@ class _Connected:
 
     type_a: StagedState
     type_b: TypeBState
+    ego_position: EgoPositionState
     request: FunctionRequest
     out: StagedOutputs | TypeBOutputs
     v2x_ttc_s: float | None
@@ -349,11 +360,18 @@ def _connected(
     heading = 0.0
     v2x_ttc_s: float | None = None
     gnss = av.gnss
-    if av.connected_ok and gnss is not None:
-        heading = gnss.heading_rad
-        ego_front = ego_front_track(
-            gnss.x_m, gnss.y_m, ego_speed, heading, params.ego_length_m, gnss.age_s
-        )
+    fix = (
+        GnssFix(gnss.x_m, gnss.y_m, gnss.heading_rad, gnss.speed_mps, gnss.age_s)
+        if av.connected_ok and gnss is not None
+        else None
+    )
+    position_state, centre = step_ego_position(
+        state.ego_position, fix, ego_speed, av.measured_decel_mps2, dt_s, params.ego_position
+    )
+    if fix is not None and centre is not None:
+        heading = fix.heading_rad
+        ego_speed = centre[2]  # the CAN speed with the offset learnt from the fixes
+        ego_front = ego_front_track(centre[0], centre[1], ego_speed, heading, params.ego_length_m)
         conflicts = v2x_conflicts(ego_front, ego_speed, heading, inputs.remote_vehicles, params)
         v2x_ttc_s = _min_opt([res.ttc_s for _, res in conflicts])
     if params.system == ActiveSystem.TYPE_A:
@@ -371,6 +389,7 @@ def _connected(
         return _Connected(
             type_a_state,
             state.type_b,
+            position_state,
             FunctionRequest(
                 ActiveSystem.TYPE_A, a_out.decel_request_mps2, a_out.stage, a_out.trigger
             ),
@@ -380,8 +399,12 @@ def _connected(
             None,
             mu_map if mu_map is not None else params.type_a.mu_default,
         )
-    estimate = None if av.flags & FaultFlag.TYRE else _valid_mu(inputs.friction_estimate_mu)
+    tyre_ok = not av.flags & FaultFlag.TYRE
+    estimate = _valid_mu(inputs.friction_estimate_mu) if tyre_ok else None
+    upper = _valid_mu(inputs.friction_upper_bound_mu) if tyre_ok else None
     mu_in = estimate if estimate is not None else _valid_mu(inputs.friction_map_mu)
+    if estimate is None and upper is not None:  # the tyres cap an optimistic map
+        mu_in = min(mu_in if mu_in is not None else params.type_b.mu_default, upper)
     b_inputs = TypeBInputs(
         available=av.connected_ok,
         ego_speed_mps=ego_speed,
@@ -401,6 +424,7 @@ def _connected(
     return _Connected(
         state.type_a,
         type_b_state,
+        position_state,
         FunctionRequest(ActiveSystem.TYPE_B, b_out.decel_request_mps2, b_out.stage, b_out.trigger),
         b_out,
         v2x_ttc_s,
@@ -492,6 +516,7 @@ def step(
         type_a=conn.type_a if conn is not None else state.type_a,
         type_b=conn.type_b if conn is not None else state.type_b,
         controller=controller,
+        ego_position=conn.ego_position if conn is not None else state.ego_position,
     )
     outputs = EcuOutputs(
         decel_request_mps2=decel,

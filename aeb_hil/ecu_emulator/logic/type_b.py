@@ -38,30 +38,31 @@ Design choices (documented):
   exceeds μ·g (the request then latched at the ceiling near the end of every μ = 0.85 stop).
 * During braking the profile is re-solved every cycle with the current (predicted) speed,
   distance and μ (Cyber Tyre estimate when known, else map μ, else ``mu_default``); the request
-  is the profile value one cycle ahead, ``b·e^{α·dt}``, as long as the profile ends at or below
-  ``a_max·μ·g``; above it the cap is raised to
-  ``decel_ceiling_mps2`` (the paper's ``a(T) <= a_max·μ·g`` cannot be kept any more): the
-  profile is followed unclipped while it ends below ``μ·g``, and
-  when it would end above the friction limit ``μ·g`` (it cannot be realised) the request jumps
-  to ``decel_ceiling_mps2`` at once ("the maximum possible deceleration is reached as fast as
-  possible", paper, map-μ case). This is where a wrong (too high) map μ is corrected: with the
-  Cyber Tyre estimate the jump comes earlier. Once the request has reached the ceiling it stays
-  there until standstill (latched; without the latch the request chattered between the ceiling
-  and the cap on the next re-solve, which starts from the ceiling level). During braking the
-  escalation must persist for ``escalation_debounce_s`` (50 ms, five cycles) before it is
-  latched; meanwhile the current level is held: a single implausible friction sample must not
-  latch maximum braking, a real shortfall persists and escalates 50 ms later. At the trigger
-  (map μ, no estimate yet) an emergency goes to the ceiling at once.
-* Option ``replan_to_cap`` (off by default, not in the paper): when the profile would end above
-  ``a_max·μ·g`` while a constant ``a_max·μ·g`` still stops before the point, raise the level to
-  the ``b'`` whose profile ends exactly at ``a_max·μ·g`` (:func:`level_for_final_decel`). It
-  keeps the request smooth when the μ estimate drops below the planned value, but it replaces
-  the paper's "maximum possible deceleration as fast as possible" reaction to a wrong map μ.
-* Dead reckoning between position updates: the ego position comes from the GNSS fix (10 Hz)
-  while the function runs at 100 Hz; while the ego-front input has not changed, the distance
-  driven since (speed x dt) is subtracted from the distance to the latched point. Without it
-  the distance stood still for 100 ms and then jumped by up to 1.7 m, and each jump made the
-  re-solved profile look infeasible near the end of the stop (spurious escalation).
+  is the profile value one cycle ahead, ``b·e^{α·dt}``. A plan made at the trigger ends at
+  ``a_max·μ·g − a_tuned`` (the trigger condition; 68 % of μ·g at μ 0.85, 55 % at 0.4: this,
+  not the paper's "80 %", is what its own trigger implies). The plan never ends above
+  ``a_max·μ·g`` (the paper's ``a(T) <= a_max·μ·g``): a re-solve that would is re-planned to
+  end exactly there (:func:`level_for_final_decel`). While the plan followed so far still stops
+  within ``replan_deadband_m`` (0.1 m) of the point it is continued, not re-solved, so the
+  fix-to-fix noise of the position cannot make the request wander. When the rest of the stop
+  at the current level is shorter than ``stop_tolerance_m`` nothing is re-planned.
+* Every change of the request is limited by ``jerk_limit_mps3`` (25 m/s³, 0.25 m/s² per 10 ms
+  cycle: the onset from 0 to k_min·μ·g takes 40-100 ms, an escalation to the ceiling ~0.3 s;
+  the brake itself builds at ~70 m/s³). Before this the request jumped from the plan to the
+  10 m/s² ceiling with 1-3 m to go in every closed-loop stop (issue 17).
+* Escalation (maximum braking, reported as stage ``TYPE_B_ESCALATION``) when the comfort plan
+  cannot work any more: a constant ``a_max·μ·g`` would overshoot the point by more than
+  ``stop_tolerance_m`` (0.5 m, inside the 8 m margin), or the μ in use has fallen more than
+  ``mu_drop_tolerance`` below the μ the plan was made with (the paper's map-0.6-on-0.4 case:
+  "the maximum possible deceleration is reached as fast as possible" once the friction is
+  known). It must persist for ``escalation_debounce_s`` (50 ms; meanwhile the level is held: a
+  single implausible friction sample must not latch maximum braking), then latches to
+  ``decel_ceiling_mps2`` until standstill, reached within the jerk limit. At the trigger (map
+  μ, no estimate yet) an infeasible stop escalates at once.
+* The ego position comes from the ECU's dead-reckoned GNSS position
+  (:mod:`aeb_hil.ecu_emulator.logic.ego_position`): the 10 Hz fix is propagated with the
+  (Doppler-corrected) CAN speed between fixes, so a fix correction is a few centimetres, not a
+  1.7 m step.
 * If the current level already stops before the point (no positive α), the level is held.
 * Braking continues to standstill (→ HOLD, as the radar logic) unless inputs go stale.
 """
@@ -90,8 +91,11 @@ class TypeBParams:
     gravity_mps2: float = GRAVITY_MPS2
     decel_ceiling_mps2: float = 10.0  # assumption: escalation cap (~1 g, below DBC max 15)
     actuator_lag_s: float = 0.12  # request -> realised decel (plant brake; = Type A's 40 + 80 ms)
-    replan_to_cap: bool = False  # option: re-plan to end at a_max mu g instead (module docstring)
     escalation_debounce_s: float = 0.05  # escalation must persist this long (module docstring)
+    jerk_limit_mps3: float = 25.0  # bound on the request's rate of change (module docstring)
+    stop_tolerance_m: float = 0.5  # overshoot of d a constant cap may leave before escalating
+    replan_deadband_m: float = 0.1  # the plan is kept while it stops this close to d
+    mu_drop_tolerance: float = 0.05  # a μ this far below the plan's μ escalates (module doc)
     ttc_warning_s: float = 2.5  # same warning threshold as the radar logic (assumption)
     x_max: float = 1e6  # bracket bound on x = α·v0/b (final decel = b·(1+x))
     standstill_speed_mps: float = 0.2  # same as the radar logic
@@ -110,6 +114,9 @@ class TypeBParams:
             "hold_time_s",
             "actuator_lag_s",
             "escalation_debounce_s",
+            "stop_tolerance_m",
+            "replan_deadband_m",
+            "mu_drop_tolerance",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -119,6 +126,7 @@ class TypeBParams:
             "gravity_mps2",
             "decel_ceiling_mps2",
             "ttc_warning_s",
+            "jerk_limit_mps3",
             "x_max",
             "standstill_speed_mps",
         ):
@@ -232,11 +240,10 @@ class TypeBState:
     vehicle_id: int = -1
     brake_time_s: float = 0.0
     hold_elapsed_s: float = 0.0
-    max_braking: bool = False  # latched once the request reached the ceiling
+    max_braking: bool = False  # latched once the plan was given up (escalation, module doc)
+    plan_mu: float = math.inf  # μ the plan was made with (at the trigger)
+    alpha_per_s: float = 0.0  # α of the profile followed (0 = none: re-solve)
     escalation_s: float = 0.0  # how long the re-solve has asked for the ceiling (debounce)
-    fix_x_m: float = math.nan  # last ego-front position seen (global), for dead reckoning
-    fix_y_m: float = math.nan
-    since_fix_m: float = 0.0  # distance driven (speed x dt) since that position last changed
 
 
 @dataclass(frozen=True, slots=True)
@@ -340,7 +347,16 @@ def type_b_triggered(
     return profile.final_decel_mps2 >= threshold, profile
 
 
-def braking_request_mps2(
+@dataclass(frozen=True, slots=True)
+class TypeBRequest:
+    """What the re-solved plan asks for this cycle, before the jerk limit."""
+
+    decel_mps2: float
+    profile: ExpProfile | None
+    infeasible: bool  # a constant a_max·μ·g no longer stops within d + stop_tolerance_m
+
+
+def braking_request(
     speed_mps: float,
     distance_m: float,
     current_level_mps2: float,
@@ -348,46 +364,65 @@ def braking_request_mps2(
     dt_s: float,
     params: TypeBParams,
     acting_decel_mps2: float | None = None,
-) -> tuple[float, ExpProfile | None]:
-    """Request during braking: re-solved profile one cycle ahead, capped (see module doc).
+    plan_alpha_per_s: float = 0.0,
+) -> TypeBRequest:
+    """Request during braking: the re-solved profile one cycle ahead (see the module doc).
 
     ``acting_decel_mps2``: the deceleration acting now (measured); ``None`` = assume the
-    current level. The solve starts ``actuator_lag_s`` ahead."""
+    current level. The solve starts ``actuator_lag_s`` ahead. The plan never ends above
+    ``a_max·μ·g``: a profile that would is re-planned to end exactly there; when even a
+    constant ``a_max·μ·g`` would overshoot ``d`` by more than ``stop_tolerance_m`` the stop is
+    infeasible for the comfort plan and the request is the ceiling (``infeasible``). With
+    ``plan_alpha_per_s`` (the α followed so far) the plan is continued, not re-solved, while
+    it still stops within ``replan_deadband_m`` of ``d`` and ends at or below the cap."""
     g = params.gravity_mps2
     b = max(params.k_min * mu * g, current_level_mps2)  # eq. 6.8, A = -max(k_min mu g, a_cur)
     cap = params.a_max * mu * g
     ceiling = params.decel_ceiling_mps2
     acting = current_level_mps2 if acting_decel_mps2 is None else acting_decel_mps2
     v, d = predict_after_lag(speed_mps, distance_m, acting, params.actuator_lag_s)
-    if d <= 0.0:
-        return ceiling, None
-    if v <= 0.0:  # standstill within the lag: keep the level
-        return min(b, ceiling), None
+    if v <= 0.0 or v * v / (2.0 * b) <= params.stop_tolerance_m:
+        # standstill within the lag, or the rest of the stop at the current level is shorter
+        # than the tolerance: nothing a re-plan could still improve, keep the level
+        return TypeBRequest(min(b, ceiling), None, False)
+    if v * v / (2.0 * cap) > d + params.stop_tolerance_m:
+        return TypeBRequest(ceiling, None, True)
+    if d <= 0.0:  # inside the tolerance: finish at the cap
+        return TypeBRequest(min(cap, ceiling), None, False)
     required = v * v / (2.0 * d)
+    if plan_alpha_per_s > 0.0:
+        kept = _continued(v, b, plan_alpha_per_s)
+        if (
+            kept.final_decel_mps2 <= cap
+            and abs(profile_stop_distance_m(v, b, plan_alpha_per_s) - d) <= params.replan_deadband_m
+        ):
+            value = b * math.exp(min(plan_alpha_per_s * dt_s, _MAX_EXP_ARG))
+            return TypeBRequest(min(value, cap, ceiling), kept, False)
     profile = solve_exp_profile(v, d, b, params.x_max)
     if profile is None:
-        if required <= b:  # current level already stops before the point: hold it
-            value, limit = b, (cap if required <= cap else ceiling)
-        else:  # too close for any profile: brake as hard as allowed
-            value, limit = ceiling, ceiling
-    elif profile.final_decel_mps2 <= cap:
-        value, limit = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG)), cap  # eq. 6.8
-    elif params.replan_to_cap and required < cap:
+        # The current level already stops before the point (hold it), or the point is too close
+        # for any exponential (a constant deceleration, at most the cap, finishes the stop).
+        value = b if required <= b else min(required, cap)
+        return TypeBRequest(min(value, ceiling), None, False)
+    if profile.final_decel_mps2 > cap:  # the plan fell behind: end at a_max·μ·g instead
         replanned = level_for_final_decel(v, d, cap, params.x_max)
-        if replanned is None:  # numerically at the edge: keep the current profile
-            value, limit = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG)), ceiling
-        else:  # the profile would end above a_max·μ·g: re-plan it to end exactly there
-            profile = replanned
-            value = replanned.initial_decel_mps2 * math.exp(
-                min(replanned.alpha_per_s * dt_s, _MAX_EXP_ARG)
-            )
-            limit = cap
-    elif profile.final_decel_mps2 > mu * g:
-        # The remaining profile needs more than the friction allows: maximum braking at once.
-        value, limit = ceiling, ceiling
-    else:
-        value, limit = b * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG)), ceiling
-    return min(value, limit, ceiling), profile
+        if replanned is None:  # a constant cap is just enough (within the tolerance)
+            return TypeBRequest(min(cap, ceiling), profile, False)
+        profile = replanned
+    value = profile.initial_decel_mps2 * math.exp(min(profile.alpha_per_s * dt_s, _MAX_EXP_ARG))
+    return TypeBRequest(min(value, cap, ceiling), profile, False)
+
+
+def _continued(speed_mps: float, level_mps2: float, alpha_per_s: float) -> ExpProfile:
+    """The profile a(t) = level·e^{αt} from ``speed_mps`` (eq. 6.8-6.9): v(T) = 0 gives
+    e^{αT} = 1 + α·v0/b."""
+    x = alpha_per_s * speed_mps / level_mps2
+    return ExpProfile(level_mps2, alpha_per_s, math.log1p(x) / alpha_per_s, level_mps2 * (1 + x))
+
+
+def rate_limited(previous_mps2: float, target_mps2: float, max_step_mps2: float) -> float:
+    """``target`` approached from ``previous`` by at most ``max_step`` (the jerk limit x dt)."""
+    return min(max(target_mps2, previous_mps2 - max_step_mps2), previous_mps2 + max_step_mps2)
 
 
 def step_type_b(
@@ -429,34 +464,35 @@ def _braking_step(
         if c.vehicle_id == state.vehicle_id:
             sx, sy = c.crossing_x_m, c.crossing_y_m
     fx, fy = inputs.ego_front_x_m, inputs.ego_front_y_m
-    same_fix = fx == state.fix_x_m and fy == state.fix_y_m
-    since_fix = state.since_fix_m + speed * dt_s if same_fix else 0.0
-    along = latched_point_distance_m(sx, sy, fx, fy, inputs.ego_heading_rad) - since_fix
+    along = latched_point_distance_m(sx, sy, fx, fy, inputs.ego_heading_rad)
     d = along - params.stop_margin_m
     measured = inputs.ego_decel_mps2
     acting = measured if measured is not None and math.isfinite(measured) else None
-    request, profile = braking_request_mps2(
-        speed, d, state.last_request_mps2, mu, dt_s, params, acting
+    planned = braking_request(
+        speed, d, state.last_request_mps2, mu, dt_s, params, acting, state.alpha_per_s
     )
-    escalation_s = state.escalation_s + dt_s if request >= params.decel_ceiling_mps2 else 0.0
+    worse_road = mu < state.plan_mu - params.mu_drop_tolerance
+    escalating = planned.infeasible or worse_road
+    escalation_s = state.escalation_s + dt_s if escalating else 0.0
     max_braking = state.max_braking or (escalation_s + _TIME_EPS_S >= params.escalation_debounce_s)
     if max_braking:
-        request = params.decel_ceiling_mps2
+        target = params.decel_ceiling_mps2
     elif escalation_s > 0.0:  # not confirmed yet: hold the current level
-        request = state.last_request_mps2
+        target = state.last_request_mps2
+    else:
+        target = planned.decel_mps2
+    request = rate_limited(state.last_request_mps2, target, params.jerk_limit_mps3 * dt_s)
     new = replace(
         state,
         max_braking=max_braking,
         escalation_s=escalation_s,
-        fix_x_m=fx,
-        fix_y_m=fy,
-        since_fix_m=since_fix,
+        alpha_per_s=_alpha(planned.profile),
         last_request_mps2=request,
         stop_x_m=sx,
         stop_y_m=sy,
         brake_time_s=state.brake_time_s + dt_s,
     )
-    return new, _braking_outputs(request, d, profile)
+    return new, _braking_outputs(request, d, planned.profile, max_braking)
 
 
 def _standby_step(
@@ -479,28 +515,36 @@ def _standby_step(
         mode = AebState.WARNING if warning else AebState.STANDBY
         return TypeBState(mode=mode), _idle(mode, warning)
     conflict, d, _ = best
-    # First request: the same rule as during braking, from A = -max(k_min mu g, a_measured).
-    request, profile = braking_request_mps2(speed, d, a_current, mu, dt_s, params, a_current)
+    # First request: the same rule as during braking, from A = -max(k_min mu g, a_measured),
+    # reached from the deceleration already acting within the jerk limit. An emergency at the
+    # trigger (map μ, no estimate yet) latches maximum braking at once.
+    planned = braking_request(speed, d, a_current, mu, dt_s, params, a_current)
+    target = params.decel_ceiling_mps2 if planned.infeasible else planned.decel_mps2
+    request = rate_limited(max(a_current, 0.0), target, params.jerk_limit_mps3 * dt_s)
     new = TypeBState(
         mode=AebState.BRAKING,
         last_request_mps2=request,
         stop_x_m=conflict.crossing_x_m,
         stop_y_m=conflict.crossing_y_m,
         vehicle_id=conflict.vehicle_id,
-        max_braking=request >= params.decel_ceiling_mps2,
-        fix_x_m=inputs.ego_front_x_m,
-        fix_y_m=inputs.ego_front_y_m,
+        max_braking=planned.infeasible,
+        plan_mu=mu,
+        alpha_per_s=_alpha(planned.profile),
     )
-    return new, _braking_outputs(request, d, profile)
+    return new, _braking_outputs(request, d, planned.profile, planned.infeasible)
+
+
+def _alpha(profile: ExpProfile | None) -> float:
+    return profile.alpha_per_s if profile is not None else 0.0
 
 
 def _braking_outputs(
-    request_mps2: float, distance_m: float, profile: ExpProfile | None
+    request_mps2: float, distance_m: float, profile: ExpProfile | None, escalated: bool
 ) -> TypeBOutputs:
     return TypeBOutputs(
         request_mps2,
         AebState.BRAKING,
-        AebStage.TYPE_B_PROFILE,
+        AebStage.TYPE_B_ESCALATION if escalated else AebStage.TYPE_B_PROFILE,
         AebTrigger.TYPE_B,
         True,
         True,
