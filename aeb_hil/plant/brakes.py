@@ -33,6 +33,16 @@ A per-wheel state machine (the classic phase sequence build-up → release → h
   upper threshold; ``APPLY``: inlet valve pulsed, pressure rises at the reduced re-apply rate up
   to the master pressure.
 
+Electronic brake-force distribution (EBD, part of every ABS unit since the late 1990s): the
+fixed 70/30 split gives the rear axle more than its share of the braking force above about
+4.7 m/s² (the ideal front share is the front axle load, 0.6 + (h/L)·a/g = 0.70 at 4.7 m/s²), so
+the rear wheels slipped first (closed loop, Type A at μ 0.85: rear slip p90 0.24 against 0.10
+front). The ABS unit closes a rear wheel's inlet valve while its slip exceeds the mean front slip
+by more than ``ebd_slip_margin`` (0.02) and releases it at the re-apply rate while it exceeds
+it by twice that: the rear pressure is held or lowered, the front keeps following the master
+cylinder. ABS dumps are unaffected; EBD acts only while ABS regulates (above
+``abs_min_speed_mps``).
+
 Before the first dump of a stop the wheel pressure simply follows the master pressure
 (``PASSIVE``); after the ABS stops regulating it refills at the hydraulic rate limit.
 
@@ -43,8 +53,9 @@ slip (the plant's stand-in for the ESC's reference-speed estimate) and is switch
 metre and the vehicle stays at rest. With the defaults it cycles at about 6–8 Hz (slip
 up-crossings of the mid level in closed-loop 60 km/h stops at μ = 0.4: median 7.9 Hz, single
 cycles 5.2–12.7 Hz, Type A; 6.3 Hz, radar; issue 17 had counted 5.0–5.4 Hz) with the slip
-between ≈ 0.07 and 0.35 and uses ≈ 95–96 % of the friction potential (MFDD 8.16 m/s² at μ = 0.85
-and 3.90 m/s² at μ = 0.4 from 60 km/h, rolling resistance and drag included); production ABS
+between ≈ 0.07 and 0.35 and uses ≈ 95–97 % of the friction potential (MFDD 8.07 m/s² at μ = 0.85
+and 3.88 m/s² at μ = 0.4 from 60 km/h, rolling resistance and drag included; 8.16 and 3.90
+before EBD held the rear back); production ABS
 reaches 85–97 % (UN ECE R13-H annex 6 only demands an adhesion utilisation ε ≥ 0.75).
 """
 
@@ -125,6 +136,8 @@ class BrakeParams:
     abs_apply_rate_bar_per_s: float = 300.0
     abs_min_speed_mps: float = 1.0
     abs_cycle_s: float = 0.005
+    ebd_enabled: bool = True
+    ebd_slip_margin: float = 0.02
 
     def __post_init__(self) -> None:
         positive = (
@@ -139,7 +152,13 @@ class BrakeParams:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        for name in ("dead_time_s", "abs_min_speed_mps", "abs_reaccel_mps2", "abs_cycle_s"):
+        for name in (
+            "dead_time_s",
+            "abs_min_speed_mps",
+            "abs_reaccel_mps2",
+            "abs_cycle_s",
+            "ebd_slip_margin",
+        ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
@@ -282,6 +301,8 @@ def _abs_wheels(
     regulate: bool,
     decide: bool,
     dt_s: float,
+    ebd_hold: tuple[bool, bool, bool, bool] = (False, False, False, False),
+    ebd_release: tuple[bool, bool, bool, bool] = (False, False, False, False),
 ) -> tuple[Quad, QuadInt, tuple[bool, bool, bool, bool]]:
     """Wheel-cylinder pressures, ABS modes and activity when some wheel is under ABS control."""
     dump_dp = params.abs_dump_rate_bar_per_s * dt_s
@@ -305,11 +326,15 @@ def _abs_wheels(
             pw -= dump_dp
             if pw < 0.0:
                 pw = 0.0
-        elif mode == ABS_APPLY:
+        elif ebd_release[i]:  # EBD: the rear wheel slips well ahead of the front, release
+            pw -= apply_dp
+            if pw < 0.0:
+                pw = 0.0
+        elif mode == ABS_APPLY and not ebd_hold[i]:
             pw += apply_dp
             if pw > p_master:
                 pw = p_master
-        elif mode == ABS_PASSIVE and pw < p_master:
+        elif mode == ABS_PASSIVE and pw < p_master and not ebd_hold[i]:
             # PASSIVE: the inlet valve is open; the wheel cylinder fills at the hydraulic rate
             # (after an ABS cycle it may lag the master cylinder, otherwise it equals it).
             pw += max_dp
@@ -322,6 +347,24 @@ def _abs_wheels(
         (pressures[0], pressures[1], pressures[2], pressures[3]),
         (modes[0], modes[1], modes[2], modes[3]),
         (actives[0], actives[1], actives[2], actives[3]),
+    )
+
+
+_NO_WHEEL = (False, False, False, False)
+
+
+def _ebd(
+    inputs: BrakeInputs, params: BrakeParams, regulate: bool
+) -> tuple[tuple[bool, bool, bool, bool], tuple[bool, bool, bool, bool]]:
+    """EBD: which rear wheels hold their pressure, and which release it (module docstring)."""
+    if not (params.ebd_enabled and regulate):
+        return _NO_WHEEL, _NO_WHEEL
+    slip = inputs.wheel_slip
+    hold = 0.5 * (slip[0] + slip[1]) + params.ebd_slip_margin
+    release = hold + params.ebd_slip_margin
+    return (
+        (False, False, slip[2] > hold, slip[3] > hold),
+        (False, False, slip[2] > release, slip[3] > release),
     )
 
 
@@ -341,8 +384,10 @@ def step(
     wp = state.wheel_pressure_bar
     p_prev = state.master_pressure_bar
     act = state.abs_active
+    ebd_hold, ebd_release = _ebd(inputs, params, regulate)
     if (
-        not (act[0] or act[1] or act[2] or act[3])
+        not (ebd_hold[2] or ebd_hold[3])
+        and not (act[0] or act[1] or act[2] or act[3])
         and wp[0] == p_prev
         and wp[1] == p_prev
         and wp[2] == p_prev
@@ -355,7 +400,7 @@ def step(
         active_t = _INACTIVE4
     else:
         wheel_p, mode_t, active_t = _abs_wheels(
-            state, inputs, params, p_master, regulate, decide, dt_s
+            state, inputs, params, p_master, regulate, decide, dt_s, ebd_hold, ebd_release
         )
 
     kf = params.front_gain_nm_per_bar

@@ -322,3 +322,44 @@ def test_params_validation_names_the_field(field: str, value: float) -> None:
 def test_abs_thresholds_must_be_ordered() -> None:
     with pytest.raises(ValueError, match="abs_slip_lower"):
         BrakeParams(abs_slip_lower=0.3, abs_slip_upper=0.2)
+
+
+def _ebd_step(slips: tuple[float, float, float, float], wheel_bar: float = 40.0) -> Any:
+    """One step from wheel pressures at ``wheel_bar`` with the master cylinder rising to 80."""
+    params = BrakeParams(dead_time_s=0.0)
+    state = dataclasses.replace(
+        brakes.initial_state(params, DT_S),
+        delay_line_bar=(),
+        master_pressure_bar=wheel_bar,
+        wheel_pressure_bar=(wheel_bar,) * 4,
+    )
+    inputs = BrakeInputs(80.0 / params.max_pressure_bar, slips, (0.0,) * 4, 15.0)
+    return brakes.step(state, inputs, params, DT_S)[1]
+
+
+@pytest.mark.parametrize(
+    ("rear_slip", "rear"),
+    [(0.05, "follows"), (0.075, "held"), (0.10, "released")],
+)
+def test_ebd_holds_then_releases_a_rear_wheel_that_slips_ahead_of_the_front(
+    rear_slip: float, rear: str
+) -> None:
+    """Issue 17: with the fixed 70/30 split the rear wheels slipped first above ~4.7 m/s^2.
+    Front slip 0.04: a rear within 0.02 of it follows the master, one 0.02-0.04 ahead is held,
+    one further ahead is released (at the re-apply rate)."""
+    out = _ebd_step((0.04, 0.04, rear_slip, rear_slip))
+    assert out.wheel_pressure_bar[0] > 40.0  # the front follows the master cylinder
+    rear_p = out.wheel_pressure_bar[2]
+    expected = {"follows": rear_p > 40.0, "held": rear_p == 40.0, "released": rear_p < 40.0}
+    assert expected[rear]
+
+
+def test_ebd_off_or_below_the_abs_cut_off_leaves_the_rear_alone() -> None:
+    slips = (0.0, 0.0, 0.2, 0.2)
+    params = BrakeParams(dead_time_s=0.0, ebd_enabled=False)
+    state = dataclasses.replace(brakes.initial_state(params, DT_S), delay_line_bar=())
+    out = brakes.step(state, BrakeInputs(0.5, slips, (0.0,) * 4, 15.0), params, DT_S)[1]
+    assert out.wheel_pressure_bar[2] == out.wheel_pressure_bar[0] > 0.0
+    on = BrakeParams(dead_time_s=0.0)
+    slow = brakes.step(state, BrakeInputs(0.5, slips, (0.0,) * 4, 0.5), on, DT_S)[1]
+    assert slow.wheel_pressure_bar[2] == slow.wheel_pressure_bar[0] > 0.0
