@@ -41,7 +41,6 @@ foreground for tools started by hand.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import copy
 import hmac
@@ -71,7 +70,7 @@ from aeb_hil.bus.config import (
     vcan_available,
     write_shared_token,
 )
-from aeb_hil.bus.errors import HilError
+from aeb_hil.bus.errors import ArgumentParser, HilError
 
 BROKER_START_TIMEOUT_S = 15.0  # Python start-up plus imports; slow on emulated CPUs
 BROKER_STOP_TIMEOUT_S = 3.0
@@ -394,7 +393,7 @@ def session_env(config: Mapping[str, Any]) -> dict[str, str]:
 
 # --- python -m aeb_hil.bus.broker: the broker child of BrokerProcess ---------------
 def _broker_main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m aeb_hil.bus.broker")
+    parser = ArgumentParser(prog="python -m aeb_hil.bus.broker")
     parser.add_argument("--port", type=int, default=DEFAULT_BROKER_PORT)
     args = parser.parse_args(argv)
     token = _read_token_line()

@@ -40,8 +40,15 @@ _BUS_ARG_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timin
 
 # --- bus arguments and configuration ---------------------------------------------------------
 def add_bus_arguments(parser: argparse.ArgumentParser, *, filter_arg: bool = False) -> None:
-    """Add python-can's own bus arguments: ``-i``, ``-c``, ``-b``, ``--fd``, ``--bus-kwargs``..."""
+    """Add python-can's own bus arguments: ``-i``, ``-c``, ``-b``, ``--fd``, ``--bus-kwargs``...
+
+    The interface list (two dozen names) is moved from the usage line into the help text."""
     can.cli.add_bus_arguments(parser, filter_arg=filter_arg)
+    for action in parser._actions:
+        if "--interface" in action.option_strings and action.choices:
+            names = ", ".join(str(c) for c in action.choices)
+            action.metavar = "INTERFACE"
+            action.help = f"{action.help or 'python-can interface'} (one of: {names})"
 
 
 class BusConfig(dict[str, Any]):

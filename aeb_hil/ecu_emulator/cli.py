@@ -23,7 +23,7 @@ import can
 from aeb_hil.bus.clock import NS_PER_MS, MonotonicClock
 from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
 from aeb_hil.bus.engine import Pacer
-from aeb_hil.bus.errors import USER_ERRORS, report_error
+from aeb_hil.bus.errors import USER_ERRORS, ArgumentParser, report_error
 from aeb_hil.bus.lockstep import serve
 from aeb_hil.bus.rt import add_rt_arguments, protected
 from aeb_hil.bus.schedule import Schedule
@@ -75,7 +75,7 @@ def run_realtime(node: EcuNode, bus: can.BusABC, stop: threading.Event) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="aeb-ecu", description="aeb-hil AEB ECU emulator (sees only vehicle.dbc)"
     )
     parser.add_argument("--system", choices=sorted(SYSTEM_NAMES), default="radar")

@@ -7,7 +7,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from aeb_hil.bus.errors import USER_ERRORS, report_error
+from aeb_hil.bus.errors import USER_ERRORS, ArgumentParser, report_error
 from aeb_hil.hil_runner import bus_cmd, busload, commands, trace, vm_cmd
 
 # each defines register(subparsers), adding one or more subcommands
@@ -21,7 +21,7 @@ SUBCOMMANDS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="hil",
         description="aeb-hil: CAN-bus hardware-in-the-loop bench for intersection AEB ECUs",
     )

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -47,19 +49,46 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from aeb_hil.bus.config import add_bus_arguments
 
     p = sub.add_parser("run", help="one closed-loop run", description="One closed-loop run.")
-    p.add_argument("--system", choices=SYSTEMS, default="type-a")
-    p.add_argument("--field", choices=FIELDS, default="obstructed")
-    p.add_argument("--mu", type=float, default=0.85, help="true road friction")
-    p.add_argument("--mu-map", type=float, default=None, help="active-map friction (default --mu)")
-    p.add_argument("--ego-kph", type=float, default=60.0)
-    p.add_argument("--target-kph", type=float, default=60.0)
-    p.add_argument("--latency-ms", type=float, default=10.0, help="5G link latency")
-    p.add_argument("--loss", type=float, default=0.0, help="5G message loss probability")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--gnss", choices=("rtk", "standalone"), default="rtk")
-    p.add_argument("--variant", choices=VARIANTS, default="collision", help="target motion")
-    p.add_argument("--gnss-outage-s", type=float, default=None, help="GNSS silent from then on")
-    p.add_argument("--radar-dropout", choices=RADARS, default=None, help="a radar sends nothing")
+    p.add_argument(
+        "--system", choices=SYSTEMS, default="type-a", help="AEB logic of the built-in ECU"
+    )
+    p.add_argument(
+        "--field", choices=FIELDS, default="obstructed", help="open, or a building at the corner"
+    )
+    p.add_argument("--mu", type=float, default=0.85, metavar="MU", help="true road friction")
+    p.add_argument(
+        "--mu-map",
+        type=float,
+        default=None,
+        metavar="MU",
+        help="friction the active map reports (default: --mu)",
+    )
+    p.add_argument("--ego-kph", type=float, default=60.0, metavar="KPH", help="ego speed, km/h")
+    p.add_argument(
+        "--target-kph", type=float, default=60.0, metavar="KPH", help="target speed, km/h"
+    )
+    p.add_argument(
+        "--latency-ms", type=float, default=10.0, metavar="MS", help="5G link latency, ms"
+    )
+    p.add_argument(
+        "--loss", type=float, default=0.0, metavar="P", help="5G message loss probability, 0-1"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of every random source of the run")
+    p.add_argument("--gnss", choices=("rtk", "standalone"), default="rtk", help="GNSS error model")
+    p.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default="collision",
+        help="target motion: on a collision course, crossing ahead/behind, parallel, ...",
+    )
+    p.add_argument(
+        "--gnss-outage-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="GNSS (ego and V2V) silent from this simulated time on, s",
+    )
+    p.add_argument("--radar-dropout", choices=RADARS, default=None, help="this radar sends nothing")
     p.add_argument(
         "--lead-s",
         type=float,
@@ -75,9 +104,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="fault injection: kill the DUT (ecu or dut) or the plant S simulated seconds "
         "after the scenario start, e.g. ecu@2.5",
     )
-    p.add_argument("--mode", choices=MODES, default="lockstep")
-    p.add_argument("--dut", choices=("builtin", "external"), default="builtin")
-    p.add_argument("--dut-cmd", default=None, help="command that starts the external ECU")
+    p.add_argument(
+        "--mode",
+        choices=MODES,
+        default="lockstep",
+        help="inprocess (one process, fastest), lockstep (processes on a bus, stepped by "
+        "HIL_Tick) or realtime (wall clock)",
+    )
+    p.add_argument(
+        "--dut",
+        choices=("builtin", "external"),
+        default="builtin",
+        help="our ECU emulator, or yours on the bus (docs/dut-contract.md)",
+    )
+    p.add_argument(
+        "--dut-cmd",
+        default=None,
+        metavar="CMD",
+        help="command that starts the external ECU (it gets the bus in CAN_INTERFACE/"
+        "CAN_CHANNEL); without it, start your ECU yourself",
+    )
     p.add_argument(
         "--start-timeout",
         type=_positive_seconds,
@@ -101,30 +147,61 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "loops (auto), also take SCHED_FIFO when permitted (fifo), or neither (off); the result "
         "says which were in force (default %(default)s)",
     )
-    p.add_argument("--trace", type=Path, default=None, help="record the bus (.log/.asc/.blf)")
-    p.add_argument("--json", type=Path, default=None, help="write the result JSON here")
-    p.add_argument("--plot", type=Path, default=None, help="write a PNG of the run here")
+    p.add_argument(
+        "--trace", type=Path, default=None, metavar="FILE", help="record the bus (.log/.asc/.blf)"
+    )
+    p.add_argument(
+        "--json", type=Path, default=None, metavar="FILE", help="write the result JSON here"
+    )
+    p.add_argument(
+        "--plot", type=Path, default=None, metavar="FILE", help="write a PNG of the run here"
+    )
     add_bus_arguments(p)
     p.set_defaults(func=cmd_run)
 
     s = sub.add_parser("sweep", help="many runs over a grid", description="Sweep a grid.")
-    s.add_argument("--grid", choices=sorted((*GRIDS, *SPECIAL_GRIDS)), default="paper")
-    s.add_argument("--system", nargs="+", choices=SYSTEMS, default=["radar"])
-    s.add_argument("--field", nargs="+", choices=FIELDS, default=["obstructed"])
-    s.add_argument("--mu", nargs="+", type=float, default=[0.85])
-    s.add_argument("--mu-map", nargs="+", type=float, default=None)
-    s.add_argument("--mode", choices=MODES, default="inprocess")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("-j", "--jobs", type=_positive_int, default=1)
-    s.add_argument("--executor", choices=EXECUTORS, default="local")
-    s.add_argument("--json", type=Path, required=True)
-    s.add_argument("--plot", type=Path, default=None, help="PNG of the grid map(s)")
-    s.add_argument("--no-progress", action="store_true")
+    s.add_argument(
+        "--grid",
+        choices=sorted((*GRIDS, *SPECIAL_GRIDS)),
+        default="paper",
+        help="paper: 12 x 12 ego/target speeds 5-60 km/h; ncap-cccscp: Euro NCAP crossing; "
+        "nuisance: targets that must not make the AEB brake; faults: fault injection",
+    )
+    s.add_argument("--system", nargs="+", choices=SYSTEMS, default=["radar"], help="AEB logics")
+    s.add_argument("--field", nargs="+", choices=FIELDS, default=["obstructed"], help="fields")
+    s.add_argument(
+        "--mu", nargs="+", type=float, default=[0.85], metavar="MU", help="road frictions"
+    )
+    s.add_argument(
+        "--mu-map",
+        nargs="+",
+        type=float,
+        default=None,
+        metavar="MU",
+        help="active-map frictions (default: each --mu)",
+    )
+    s.add_argument("--mode", choices=MODES, default="inprocess", help="as for hil run")
+    s.add_argument("--seed", type=int, default=0, help="seed of every run")
+    s.add_argument(
+        "-j", "--jobs", type=_positive_int, default=1, help="runs at once (inprocess only)"
+    )
+    s.add_argument("--executor", choices=EXECUTORS, default="local", help="where the runs execute")
+    s.add_argument(
+        "--json", type=Path, required=True, metavar="FILE", help="write all results here"
+    )
+    s.add_argument("--plot", type=Path, default=None, metavar="FILE", help="PNG of the grid map(s)")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sweep)
 
-    r = sub.add_parser("report", help="HTML report from result JSON files")
-    r.add_argument("results", nargs="+", type=Path)
-    r.add_argument("-o", "--output", type=Path, required=True)
+    r = sub.add_parser(
+        "report",
+        help="HTML report from result JSON files",
+        description="A self-contained HTML report of hil run --json / hil sweep --json files.",
+    )
+    r.add_argument("results", nargs="+", type=Path, help="result JSON files")
+    r.add_argument(
+        "-o", "--output", type=Path, required=True, metavar="FILE", help="the HTML file to write"
+    )
     r.set_defaults(func=cmd_report)
 
 
@@ -151,28 +228,103 @@ def _check_suffix(path: Path | None) -> None:
         raise HilError(f"{path}: unknown trace format (use {', '.join(TRACE_SUFFIXES)})")
 
 
+#: Scenario field -> the hil run option that sets it (error messages speak the CLI's names)
+OPTION_OF_FIELD = {
+    "system": "--system",
+    "field": "--field",
+    "mu": "--mu",
+    "mu_map": "--mu-map",
+    "ego_kph": "--ego-kph",
+    "target_kph": "--target-kph",
+    "latency_ms": "--latency-ms",
+    "loss": "--loss",
+    "seed": "--seed",
+    "mode": "--mode",
+    "gnss_mode": "--gnss",
+    "variant": "--variant",
+    "gnss_outage_s": "--gnss-outage-s",
+    "radar_dropout": "--radar-dropout",
+    "lead_s": "--lead-s",
+}
+
+
+def cli_message(text: str) -> str:
+    """A Scenario error in the command line's terms: ``--ego-kph: -5.0 is out of range (0-200
+    km/h)`` rather than ``ego_kph: ... (ego_speed_mps must be in (0, 55.556] m/s ...)``."""
+    name, sep, rest = text.partition(": ")
+    option = OPTION_OF_FIELD.get(name)
+    if not sep or option is None:
+        return text
+    match = re.fullmatch(r"(.*) is out of range \((.*)\)", rest)
+    if match:
+        value, inner = match.groups()
+        human = re.search(r"\(([^()]*km/h[^()]*)\)", inner)  # the range in the user's units
+        if human:
+            limits = human.group(1)
+        else:  # "mu: 3.0 outside (0, 1.5]", "lead_time_s must be >= 4.0 s": drop the SI name
+            limits = re.sub(r", got .*$", "", inner)
+            limits = re.sub(r"^\w+: \S+ ", "", limits)
+            limits = re.sub(r"^[a-z_]+ (must be )?", "", limits)
+        if limits[:1] in "([":
+            return f"{option}: {value} is outside {limits}"
+        return f"{option}: {value} is out of range ({limits})"
+    return f"{option}: {rest}"
+
+
+def check_outputs(*paths: Path | None, inputs: tuple[Path, ...] = ()) -> None:
+    """Before any work: every output's directory exists and is writable, no output is an
+    existing directory, and none is one of the inputs (``hil report a.json -o a.json`` used to
+    overwrite its input with HTML)."""
+    seen: set[Path] = set()
+    sources = {p.resolve() for p in inputs}
+    for path in paths:
+        if path is None:
+            continue
+        target = path.resolve()
+        if target in sources:
+            raise HilError(f"{path}: is also an input; choose another output file")
+        if target in seen:
+            raise HilError(f"{path}: given for two outputs")
+        seen.add(target)
+        if target.is_dir():
+            raise HilError(f"{path}: is a directory; give a file name")
+        parent = target.parent
+        if not parent.is_dir():
+            raise HilError(f"{path}: directory {parent} does not exist")
+        if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+            raise HilError(f"{path}: not writable")
+
+
+def _scenario(args: argparse.Namespace) -> Scenario:
+    try:
+        return Scenario(
+            system=args.system,
+            field=args.field,
+            mu=args.mu,
+            mu_map=args.mu_map,
+            ego_kph=args.ego_kph,
+            target_kph=args.target_kph,
+            latency_ms=args.latency_ms,
+            loss=args.loss,
+            seed=args.seed,
+            mode=args.mode,
+            gnss_mode=args.gnss,
+            variant=args.variant,
+            gnss_outage_s=args.gnss_outage_s,
+            radar_dropout=args.radar_dropout,
+            lead_s=args.lead_s,
+        )
+    except ValueError as exc:
+        raise HilError(cli_message(str(exc))) from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from aeb_hil.bus.config import bus_config_from_args
     from aeb_hil.hil_runner.sim import run
 
     _check_suffix(args.trace)
-    scenario = Scenario(
-        system=args.system,
-        field=args.field,
-        mu=args.mu,
-        mu_map=args.mu_map,
-        ego_kph=args.ego_kph,
-        target_kph=args.target_kph,
-        latency_ms=args.latency_ms,
-        loss=args.loss,
-        seed=args.seed,
-        mode=args.mode,
-        gnss_mode=args.gnss,
-        variant=args.variant,
-        gnss_outage_s=args.gnss_outage_s,
-        radar_dropout=args.radar_dropout,
-        lead_s=args.lead_s,
-    )
+    check_outputs(args.json, args.plot, args.trace)
+    scenario = _scenario(args)
     external = args.dut == "external"
     if args.dut_cmd and not external:
         raise HilError("--dut-cmd needs --dut external")
@@ -270,6 +422,7 @@ def format_verdict(r: dict[str, Any]) -> str:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    check_outputs(args.json, args.plot)
     if args.mode != "inprocess" and args.jobs > 1:
         raise HilError("sweeps in lockstep/realtime run one at a time: use -j 1")
     mu_maps = args.mu_map if args.mu_map else [None]
@@ -315,6 +468,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from aeb_hil.hil_runner.report import write_report
 
+    check_outputs(args.output, inputs=tuple(args.results))
     write_report(args.results, args.output)
     print(f"report: {args.output}")
     return 0

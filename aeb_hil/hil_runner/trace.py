@@ -540,7 +540,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="record every frame on the bus",
         description="Record every frame on the bus to PATH (.log candump -L, .asc, .blf).",
     )
-    rec.add_argument("path", type=Path, metavar="PATH")
+    rec.add_argument(
+        "path", type=Path, metavar="PATH", help="file to write (.log candump -L, .asc or .blf)"
+    )
     rec.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s")
     rec.add_argument("--count", type=int, default=None, metavar="N", help="stop after N frames")
     add_bus_arguments(rec)
@@ -551,8 +553,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="one line per frame with decoded signals",
         description="Decode a trace: time, message, signals (VAL_ labels), E2E problems marked.",
     )
-    dec.add_argument("path", type=Path, metavar="PATH")
-    dec.add_argument("--dbc", type=Path, nargs="+", default=list(DEFAULT_DBCS))
+    dec.add_argument("path", type=Path, metavar="PATH", help="trace file (.log, .asc or .blf)")
+    dec.add_argument(
+        "--dbc",
+        type=Path,
+        nargs="+",
+        default=list(DEFAULT_DBCS),
+        help="DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)",
+    )
     dec.set_defaults(func=cmd_decode)
 
     st = tsub.add_parser(
@@ -564,8 +572,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "AEB_BrakeRequest period, the ECU's reaction latency (the radar/V2X frame after which "
         "BrakeRequestActive goes 1 -> that request frame) and its input-to-output latency.",
     )
-    st.add_argument("path", type=Path, metavar="PATH")
-    st.add_argument("--dbc", type=Path, nargs="+", default=list(DEFAULT_DBCS))
+    st.add_argument("path", type=Path, metavar="PATH", help="trace file (.log, .asc or .blf)")
+    st.add_argument(
+        "--dbc",
+        type=Path,
+        nargs="+",
+        default=list(DEFAULT_DBCS),
+        help="DBC files with the cycle times (default: the package's vehicle.dbc and hil.dbc)",
+    )
     st.add_argument("--bitrate", type=int, default=BITRATE_BPS, help="bit/s (default %(default)s)")
     st.add_argument("--json", type=Path, default=None, metavar="OUT", help="write stats as JSON")
     st.set_defaults(func=cmd_stats)

@@ -113,7 +113,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--verbose", action="store_true", help="kernel messages, boot time and the console log"
     )
-    p.add_argument("command", nargs=argparse.REMAINDER, metavar="-- COMMAND [ARGS...]")
+    p.add_argument(
+        "command",
+        nargs=argparse.REMAINDER,
+        metavar="-- COMMAND [ARGS...]",
+        help="what to run in the guest, next to its vcan0",
+    )
     p.set_defaults(func=cmd_vm)
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from aeb_hil.bus.clock import NS_PER_MS, NS_PER_S, STEP_NS, MonotonicClock, ns_to_s
 from aeb_hil.bus.config import add_bus_arguments, bus_config_from_args, open_bus
 from aeb_hil.bus.engine import Lateness, Pacer, drain, run_stepped
-from aeb_hil.bus.errors import USER_ERRORS, report_error
+from aeb_hil.bus.errors import USER_ERRORS, ArgumentParser, report_error
 from aeb_hil.bus.lockstep import (
     DEFAULT_TICK_TIMEOUT_S,
     LockstepError,
@@ -292,7 +292,7 @@ def _stamped(msg: can.Message, now_ns: int) -> can.Message:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="aeb-plant", description="aeb-hil plant simulator")
+    parser = ArgumentParser(prog="aeb-plant", description="aeb-hil plant simulator")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument(
         "--config", default="{}", help="plant configuration as JSON (aeb_hil.plant.PlantConfig)"
