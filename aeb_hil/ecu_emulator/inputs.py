@@ -92,6 +92,7 @@ def ego_gnss(rx: Receiver, now_ns: int) -> logic.EgoGnss | None:
         speed_mps=float(motion["Speed"]),
         accuracy_m=float(motion["Accuracy"]),
         age_s=max(ns_to_s(now_ns) - ns_to_s(entry.rx_ns), 0.0),
+        fix_type=int(pos["FixType"]),
     )
 
 

@@ -13,7 +13,15 @@ from typing import Any
 
 from aeb_hil.bus.errors import HilError
 from aeb_hil.bus.rt import MODES as RT_MODES
-from aeb_hil.hil_runner.scenario import FIELDS, MODES, RADARS, SYSTEMS, VARIANTS, Scenario
+from aeb_hil.hil_runner.scenario import (
+    FIELDS,
+    GNSS_MODES,
+    MODES,
+    RADARS,
+    SYSTEMS,
+    VARIANTS,
+    Scenario,
+)
 from aeb_hil.hil_runner.sweep import (
     EXECUTORS,
     GRIDS,
@@ -74,7 +82,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--loss", type=float, default=0.0, metavar="P", help="5G message loss probability, 0-1"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of every random source of the run")
-    p.add_argument("--gnss", choices=("rtk", "standalone"), default="rtk", help="GNSS error model")
+    p.add_argument(
+        "--gnss",
+        choices=GNSS_MODES,
+        default="rtk",
+        help="GNSS error model: RTK (0.1 m), standalone (metres, correlated over minutes and "
+        "common to both cars), standalone-paper (the paper's terms as printed: ~2 m jitter)",
+    )
     p.add_argument(
         "--variant",
         choices=VARIANTS,

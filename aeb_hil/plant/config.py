@@ -43,6 +43,7 @@ class Radar(StrEnum):
 class GnssModeName(StrEnum):
     RTK = "rtk"
     STANDALONE = "standalone"
+    STANDALONE_PAPER = "standalone-paper"
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,7 +26,18 @@ from aeb_hil.plant.vehicle import VehicleOutputs, VehicleState
 from aeb_hil.plant.world import IntersectionParams
 
 BRAKE_LIGHT_BAR = 0.5  # master-cylinder pressure above which the brakes count as applied
-RNG_STREAMS = ("radar", "wheel", "imu", "gnss_ego", "gnss_target", "link", "tyre", "spare")
+# (the last was "spare" until the GNSS errors common to both receivers needed a stream: the
+# spawn order, and so every other stream, is unchanged)
+RNG_STREAMS = (
+    "radar",
+    "wheel",
+    "imu",
+    "gnss_ego",
+    "gnss_target",
+    "link",
+    "tyre",
+    "gnss_common",
+)
 _PREFIX_SENSOR = {prefix: sensor for sensor, prefix in RADAR_PREFIX.items()}
 _EMPTY_OBJECT = {
     "ObjValid": 0,
@@ -77,8 +88,9 @@ class FrameBuilder:
         self.wheel_params = sensors.WheelSpeedParams()
         self.imu_params = sensors.ImuParams()
         self.gnss_params = sensors.GnssParams(mode=sensors.GnssMode(config.gnss_mode))
-        self.gnss_ego = sensors.gnss_initial_state(self.gnss_params, rng["gnss_ego"])
-        self.gnss_target = sensors.gnss_initial_state(self.gnss_params, rng["gnss_target"])
+        common = sensors.common_draws(self.gnss_params, rng["gnss_common"])
+        self.gnss_ego = sensors.gnss_initial_state(self.gnss_params, rng["gnss_ego"], common)
+        self.gnss_target = sensors.gnss_initial_state(self.gnss_params, rng["gnss_target"], common)
         self.map_params = sensors.FrictionMapParams(mu_map=config.mu_map)
         self.tyre_params = sensors.CyberTyreParams()
         self._gnss_last_s: float | None = None
@@ -176,8 +188,16 @@ class FrameBuilder:
         dt = 0.0 if self._gnss_last_s is None else now - self._gnss_last_s
         self._gnss_last_s = now
         ego_vel = (view.vehicle.speed_mps, 0.0)
+        common = sensors.common_draws(self.gnss_params, self.rng["gnss_common"])
         self.gnss_ego, self._ego_fix = sensors.gnss_step(
-            self.gnss_ego, view.ego, ego_vel, now, self.gnss_params, dt, self.rng["gnss_ego"]
+            self.gnss_ego,
+            view.ego,
+            ego_vel,
+            now,
+            self.gnss_params,
+            dt,
+            self.rng["gnss_ego"],
+            common,
         )
         self.gnss_target, fix = sensors.gnss_step(
             self.gnss_target,
@@ -187,6 +207,7 @@ class FrameBuilder:
             self.gnss_params,
             dt,
             self.rng["gnss_target"],
+            common,
         )
         self.gateway.offer(now, sensors.v2v_message(TARGET_VEHICLE_ID, fix))
 

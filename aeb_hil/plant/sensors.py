@@ -432,7 +432,8 @@ def imu_measure(
 
 class GnssMode(StrEnum):
     RTK = "rtk"  # u-blox ZED-F9P with RTK corrections (paper: error < 0.5 m)
-    STANDALONE = "standalone"  # paper's CarMaker error model (five error terms)
+    STANDALONE = "standalone"  # single-frequency standalone fix, errors correlated over minutes
+    STANDALONE_PAPER = "standalone-paper"  # the paper's CarMaker terms as printed (ms)
 
 
 @dataclass(frozen=True, slots=True)
@@ -443,18 +444,36 @@ class GaussMarkovTerm:
     name: str
     sigma_m: float
     tau_s: float
+    common: bool = False  # shared by every receiver in the area (same satellites, same sky)
 
     def __post_init__(self) -> None:
         _finite_nonneg("sigma_m", self.sigma_m)
         _require(math.isfinite(self.tau_s) and self.tau_s > 0.0, "tau_s", "must be > 0", self.tau_s)
 
 
-# Paper, "Connected System Model: Type A" (CarMaker GNSS error model).
+# Paper, "Connected System Model: Type A" (CarMaker GNSS error model), correlation times as
+# printed: 3600 ms and 1800 ms. Each receiver draws its own terms (as CarMaker models each car).
 PAPER_GNSS_TERMS: tuple[GaussMarkovTerm, ...] = (
     GaussMarkovTerm("receiver_clock", 5.0, 3.600),
     GaussMarkovTerm("ephemeris", 3.0, 1.800),
     GaussMarkovTerm("ionosphere", 5.0, 3.600),
     GaussMarkovTerm("troposphere", 2.0, 1.800),
+)
+
+# The default standalone model (issue 17): the paper's magnitudes, correlated as these errors
+# physically are. Ephemeris, ionospheric and tropospheric errors change over tens of minutes
+# (the printed 3600/1800 read as seconds: 60 and 30 min, the order of magnitude of published
+# Gauss-Markov models of these terms) and are common to receivers a few hundred metres apart,
+# which see the same satellites through the same sky (why DGNSS works over tens of km). A
+# receiver clock error is common to all of a receiver's pseudoranges and is solved for with the
+# position, so it does not bias the horizontal fix: it has no term here. What is the
+# receiver's own: multipath (0.5 m, decorrelating in seconds as the car moves) and the
+# pseudorange noise (white, ``receiver_noise_m``).
+CORRELATED_GNSS_TERMS: tuple[GaussMarkovTerm, ...] = (
+    GaussMarkovTerm("ephemeris", 3.0, 1800.0, common=True),
+    GaussMarkovTerm("ionosphere", 5.0, 3600.0, common=True),
+    GaussMarkovTerm("troposphere", 2.0, 1800.0, common=True),
+    GaussMarkovTerm("multipath", 0.5, 10.0),
 )
 
 
@@ -465,8 +484,16 @@ class GnssParams:
     * RTK: white position error sigma ``rtk_sigma_m`` per axis, radial error clipped to
       ``rtk_max_error_m`` (paper: error < 0.5 m). 0.1 m per axis is deliberately pessimistic
       against the ZED-F9P datasheet (RTK fixed ~0.01 m + 1 ppm CEP) and well inside the bound.
-    * STANDALONE: the paper's four Gauss-Markov terms, applied independently on each position
-      axis, plus the paper's receiver noise (pseudorange 0.1 m) as white noise per axis.
+    * STANDALONE (the default standalone model): :data:`CORRELATED_GNSS_TERMS`, errors that
+      change over minutes and are mostly common to every receiver in the area, plus the
+      receiver noise; a run's fix is biased by a few metres but hardly moves, and the ego and
+      the target are biased alike, so their relative geometry (what V2V uses) is good to
+      about a metre.
+    * STANDALONE_PAPER: the paper's four Gauss-Markov terms with the correlation times as
+      printed (3.6 s, 1.8 s), applied independently on each position axis and each receiver,
+      plus the paper's receiver noise (pseudorange 0.1 m) as white noise per axis: each fix
+      jitters by ~2 m per axis.
+    * ``terms`` left empty takes the mode's terms.
     * Velocity noise: the paper's range-rate receiver noise (0.05) read as m/s per axis; speed
       and heading of motion are computed from the noisy velocity.
     """
@@ -474,7 +501,7 @@ class GnssParams:
     mode: GnssMode = GnssMode.RTK
     rtk_sigma_m: float = 0.10
     rtk_max_error_m: float = 0.5
-    terms: tuple[GaussMarkovTerm, ...] = PAPER_GNSS_TERMS
+    terms: tuple[GaussMarkovTerm, ...] = ()
     receiver_noise_m: float = 0.1
     velocity_noise_mps: float = 0.05
     min_heading_speed_mps: float = 0.5  # heading of motion is flagged invalid below this
@@ -483,7 +510,15 @@ class GnssParams:
         try:
             object.__setattr__(self, "mode", GnssMode(self.mode))
         except ValueError:
-            raise ValueError(f"mode must be 'rtk' or 'standalone', got {self.mode!r}") from None
+            modes = ", ".join(repr(m.value) for m in GnssMode)
+            raise ValueError(f"mode must be one of {modes}, got {self.mode!r}") from None
+        if not self.terms and self.mode is not GnssMode.RTK:
+            default = (
+                PAPER_GNSS_TERMS
+                if self.mode is GnssMode.STANDALONE_PAPER
+                else CORRELATED_GNSS_TERMS
+            )
+            object.__setattr__(self, "terms", default)
         _finite_nonneg("rtk_sigma_m", self.rtk_sigma_m)
         _require(
             math.isfinite(self.rtk_max_error_m) and self.rtk_max_error_m > 0.0,
@@ -523,11 +558,37 @@ class GnssFix:
     fix_type: FixType
 
 
-def gnss_initial_state(params: GnssParams, rng: np.random.Generator) -> GnssState:
-    """Error states drawn from their stationary distribution N(0, sigma^2) per axis."""
+def _shared(n: list[float], params: GnssParams, common: Sequence[float] | None) -> list[float]:
+    """``n`` with the draws of the common terms replaced by the area's shared draws."""
+    if common is None:
+        return n
+    if len(common) != 2 * len(params.terms):
+        raise ValueError("common draws must have two entries per GNSS error term")
+    offset = len(n) - 2 * len(params.terms)
+    for i, term in enumerate(params.terms):
+        if term.common:
+            n[offset + 2 * i] = float(common[2 * i])
+            n[offset + 2 * i + 1] = float(common[2 * i + 1])
+    return n
+
+
+def common_draws(params: GnssParams, rng: np.random.Generator) -> list[float] | None:
+    """The area's shared N(0, 1) draws for one fix time (or for the initial state): pass the
+    same list to every receiver's :func:`gnss_initial_state` / :func:`gnss_step` so that their
+    common terms stay identical. None when the mode has no common term."""
+    if not any(t.common for t in params.terms) or params.mode is GnssMode.RTK:
+        return None
+    return rng.standard_normal(2 * len(params.terms)).tolist()
+
+
+def gnss_initial_state(
+    params: GnssParams, rng: np.random.Generator, common: Sequence[float] | None = None
+) -> GnssState:
+    """Error states drawn from their stationary distribution N(0, sigma^2) per axis (the common
+    terms from ``common``, see :func:`common_draws`)."""
     if params.mode is GnssMode.RTK:
         return GnssState()
-    n = rng.standard_normal(2 * len(params.terms))
+    n = _shared(rng.standard_normal(2 * len(params.terms)).tolist(), params, common)
     return GnssState(
         tuple(
             (t.sigma_m * float(n[2 * i]), t.sigma_m * float(n[2 * i + 1]))
@@ -551,14 +612,17 @@ def gnss_step(
     params: GnssParams,
     dt_s: float,
     rng: np.random.Generator,
+    common: Sequence[float] | None = None,
 ) -> tuple[GnssState, GnssFix]:
     """Propagate the error states by ``dt_s`` (0 for the first fix), then produce the fix at
-    ``t_s``."""
+    ``t_s``. ``common``: the area's shared draws of this fix time (:func:`common_draws`)."""
     _require(math.isfinite(dt_s) and dt_s >= 0.0, "dt_s", "must be finite and >= 0", dt_s)
-    nterms = len(params.terms) if params.mode is GnssMode.STANDALONE else 0
+    nterms = 0 if params.mode is GnssMode.RTK else len(params.terms)
     if nterms and len(state.errors_m) != nterms:
         raise ValueError("state.errors_m must have one entry per GNSS error term")
     n = rng.standard_normal(2 * nterms + 4).tolist()
+    if nterms:
+        n = _shared(n, params, common)
     if params.mode is GnssMode.RTK:
         ex = params.rtk_sigma_m * n[0]
         ey = params.rtk_sigma_m * n[1]
@@ -825,6 +889,7 @@ def cyber_tyre_measure(
 
 
 __all__ = [
+    "CORRELATED_GNSS_TERMS",
     "DEFAULT_RADARS",
     "PAPER_GNSS_TERMS",
     "WHEELS",
@@ -845,6 +910,7 @@ __all__ = [
     "RadarParams",
     "V2VMessage",
     "WheelSpeedParams",
+    "common_draws",
     "cyber_tyre_measure",
     "default_radar_params",
     "esc_vehicle_speed_mps",

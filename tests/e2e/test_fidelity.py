@@ -181,3 +181,22 @@ def test_an_optimistic_map_is_capped_by_the_tyres_and_type_b_brakes_at_the_limit
     decel = -np.asarray(r["truth"]["ego_accel_mps2"])
     at_limit = t_s[(decel >= 0.9 * 0.4 * GRAVITY_MPS2) & (t_s > below[0])]
     assert at_limit.size and at_limit[0] - below[0] <= 0.35
+
+
+@pytest.mark.parametrize("system", ["type-a", "type-b"])
+def test_the_connected_systems_work_on_standalone_gnss(system: str) -> None:
+    """17.5: standalone GNSS used to report 11.2 m, above the ECU's 2 m limit, so both
+    connected systems faulted and Type A collided at 57.8 km/h. With the errors correlated over
+    minutes and common to both cars, and the gate judging a standalone fix as such, they work."""
+    record = run(
+        Scenario(
+            system=system,
+            field="obstructed",
+            mu=0.85,
+            ego_kph=60,
+            target_kph=60,
+            gnss_mode="standalone",
+        )
+    ).record
+    assert record["verdict"] == "PASS", record["verdict_reason"]
+    assert "gnss" not in record["ecu_fault_flags"]

@@ -13,6 +13,7 @@ from aeb_hil.dbc.enums import (
     AebState,
     AebTrigger,
     FaultFlag,
+    FixType,
     RadarSensor,
 )
 from aeb_hil.ecu_emulator.logic.ecu import (
@@ -231,6 +232,30 @@ def test_old_v2x_state_is_ignored_and_inaccurate_gnss_is_a_fault() -> None:
     bad = replace(base, ego_gnss=replace(base.ego_gnss, accuracy_m=5.0))
     _, out = step(initial_state(params), bad, params, DT)
     assert out.state == AebState.FAULT and out.fault_flags & FaultFlag.GNSS
+
+
+@pytest.mark.parametrize(
+    ("fix_type", "accuracy_m", "usable"),
+    [
+        (FixType.RTK_FIXED, 1.9, True),
+        (FixType.RTK_FIXED, 5.0, False),
+        (FixType.STANDALONE, 8.8, True),  # the plant's standalone model: metres, common-mode
+        (FixType.STANDALONE, 15.1, False),  # degraded: the errors are no longer common
+        (FixType.DGNSS, 5.0, False),
+    ],
+)
+def test_the_gnss_accuracy_gate_depends_on_the_fix_type(
+    fix_type: FixType, accuracy_m: float, usable: bool
+) -> None:
+    """Issue 17: a standalone fix reports metres of absolute error, most of it common to the
+    remote vehicles' standalone fixes; the connected geometry is relative, so it is accepted up
+    to 15 m (it used to fault at the 2 m RTK limit and leave Type A colliding at 57.8 km/h)."""
+    params = EcuParams(system=ActiveSystem.TYPE_A)
+    base = scene_inputs(0, 11.0, 11.0, 12.0, radar_available=False, radar_objects=())
+    assert base.ego_gnss is not None
+    gnss = replace(base.ego_gnss, accuracy_m=accuracy_m, fix_type=int(fix_type))
+    _, out = step(initial_state(params), replace(base, ego_gnss=gnss), params, DT)
+    assert bool(out.fault_flags & FaultFlag.GNSS) == (not usable)
 
 
 def test_v2x_message_age_is_extrapolated() -> None:

@@ -12,6 +12,7 @@ import pytest
 from aeb_hil.dbc.enums import FixType, RadarSensor, TyreStatus
 from aeb_hil.plant.geometry import Pose, global_to_ego
 from aeb_hil.plant.sensors import (
+    CORRELATED_GNSS_TERMS,
     DEFAULT_RADARS,
     PAPER_GNSS_TERMS,
     CyberTyreParams,
@@ -24,6 +25,7 @@ from aeb_hil.plant.sensors import (
     Link5GState,
     RadarParams,
     WheelSpeedParams,
+    common_draws,
     cyber_tyre_measure,
     default_radar_params,
     esc_vehicle_speed_mps,
@@ -360,7 +362,8 @@ def test_paper_gnss_terms() -> None:
         ("ionosphere", 5.0, 3.6),
         ("troposphere", 2.0, 1.8),
     ]
-    p = GnssParams(mode=GnssMode.STANDALONE)
+    p = GnssParams(mode=GnssMode.STANDALONE_PAPER)
+    assert p.terms == PAPER_GNSS_TERMS
     assert p.receiver_noise_m == 0.1
     assert p.horizontal_accuracy_m == pytest.approx(math.sqrt(2.0 * (25 + 9 + 25 + 4 + 0.01)))
 
@@ -375,7 +378,7 @@ def test_gauss_markov_exact_discretisation() -> None:
 
 def test_gnss_standalone_error_statistics_long_run() -> None:
     """1 h at 10 Hz: stationary sigma of each GM term within 10 %, lag-tau correlation ~ 1/e."""
-    params = GnssParams(mode=GnssMode.STANDALONE)
+    params = GnssParams(mode=GnssMode.STANDALONE_PAPER)
     rng = np.random.default_rng(2024)
     state = gnss_initial_state(params, rng)
     dt = 0.1
@@ -401,7 +404,7 @@ def test_gnss_standalone_error_statistics_long_run() -> None:
 
 
 def test_gnss_initial_state_is_stationary() -> None:
-    params = GnssParams(mode=GnssMode.STANDALONE)
+    params = GnssParams(mode=GnssMode.STANDALONE_PAPER)
     rng = np.random.default_rng(11)
     draws = np.array([gnss_initial_state(params, rng).errors_m for _ in range(4000)])
     for i, term in enumerate(params.terms):
@@ -591,3 +594,50 @@ def test_cyber_tyre_noise_and_status() -> None:
     assert out[0].vertical_load_n > 0.0
     light = cyber_tyre_measure((0.0,) * 4, (0.0,) * 4, params, rng)
     assert all(w.vertical_load_n >= 0.0 for w in light)
+
+
+def _two_receivers(seconds: float, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Absolute errors of an ego and a target receiver 50 m apart, sharing the area's draws."""
+    params = GnssParams(mode=GnssMode.STANDALONE)
+    rng_a, rng_b, rng_c = (np.random.default_rng(seed + i) for i in range(3))
+    common = common_draws(params, rng_c)
+    a = gnss_initial_state(params, rng_a, common)
+    b = gnss_initial_state(params, rng_b, common)
+    ego, tgt = Pose(0.0, 0.0, 0.0), Pose(50.0, 20.0, 1.5)
+    err_a, err_b = [], []
+    for k in range(round(seconds / 0.1)):
+        common = common_draws(params, rng_c)
+        dt = 0.0 if k == 0 else 0.1
+        a, fa = gnss_step(a, ego, (10.0, 0.0), k * 0.1, params, dt, rng_a, common)
+        b, fb = gnss_step(b, tgt, (0.0, 10.0), k * 0.1, params, dt, rng_b, common)
+        err_a.append((fa.x_m - ego.x_m, fa.y_m - ego.y_m))
+        err_b.append((fb.x_m - tgt.x_m, fb.y_m - tgt.y_m))
+    return np.array(err_a), np.array(err_b)
+
+
+def test_correlated_standalone_is_a_slow_bias_common_to_both_receivers() -> None:
+    """Issue 17, finding 5: the paper's terms read as milliseconds made each fix jump ~2 m per
+    axis; physically they change over minutes and are shared by nearby receivers, so a 15 s run
+    sees a near-constant bias of metres, and the ego-target geometry is good to about a metre."""
+    err_a, err_b = _two_receivers(15.0)
+    paper = GnssParams(mode=GnssMode.STANDALONE_PAPER)
+    assert GnssParams(mode=GnssMode.STANDALONE).terms == CORRELATED_GNSS_TERMS
+    step = np.abs(np.diff(err_a, axis=0))
+    assert float(np.percentile(step, 95)) < 0.5  # fix to fix (was ~2 m)
+    relative = err_a - err_b
+    assert float(np.sqrt((relative**2).mean())) < 1.2  # common errors cancel
+    assert float(np.sqrt((err_a**2).mean())) > 1.5  # while the absolute fix is metres off
+    assert GnssParams(mode=GnssMode.STANDALONE).horizontal_accuracy_m < paper.horizontal_accuracy_m
+
+
+def test_common_terms_are_identical_across_receivers_and_individual_ones_are_not() -> None:
+    params = GnssParams(mode=GnssMode.STANDALONE)
+    common = common_draws(params, np.random.default_rng(1))
+    a = gnss_initial_state(params, np.random.default_rng(2), common)
+    b = gnss_initial_state(params, np.random.default_rng(3), common)
+    for i, term in enumerate(params.terms):
+        assert (a.errors_m[i] == b.errors_m[i]) == term.common, term.name
+    paper = GnssParams(mode=GnssMode.STANDALONE_PAPER)
+    assert common_draws(paper, np.random.default_rng(1)) is None
+    with pytest.raises(ValueError, match="common draws"):
+        gnss_initial_state(params, np.random.default_rng(2), [0.0])

@@ -16,7 +16,16 @@ Availability (documented choices):
 * radar function: needs ego speed (valid, no ``SPEED`` flag) and radar (``radar_available``,
   no ``RADAR`` flag);
 * connected functions: need ego speed, ego GNSS (present, finite, accuracy within
-  ``gnss_accuracy_limit_m``, no ``GNSS`` flag) and V2X (no ``V2X`` flag); remote vehicles
+  ``gnss_accuracy_limit_m``, no ``GNSS`` flag) and V2X (no ``V2X`` flag). A *standalone* fix
+  (``FixType`` 1) reports its absolute accuracy, metres, but the connected functions use only
+  the ego's position relative to the remote vehicles', which come from standalone receivers
+  of the same area (CAM positions are standalone GNSS): the satellite and atmosphere errors
+  that make up most of those metres are common to both and cancel (issue 17; the plant's
+  ``standalone`` GNSS model). So a standalone fix is accepted up to
+  ``standalone_accuracy_limit_m`` (15 m: worse than that is a degraded fix, few satellites or
+  heavy multipath, where the errors are no longer common). Assumption, documented in
+  docs/dut-contract.md: the remote positions on the bus carry no accuracy, so an RTK ego
+  next to a standalone remote is not told apart; remote vehicles
   older than ``v2x_max_age_s`` are ignored one by one (no fault: the vehicle may have left);
 * an unavailable function releases its request at once (no braking on stale data);
 * state FAULT when every function of the configured system is unavailable; when only some are
@@ -47,6 +56,7 @@ from aeb_hil.dbc.enums import (
     AebState,
     AebTrigger,
     FaultFlag,
+    FixType,
     RadarSensor,
 )
 from aeb_hil.ecu_emulator.logic.activation import (
@@ -123,6 +133,7 @@ class EgoGnss:  # global frame, vehicle centre
     speed_mps: float
     accuracy_m: float
     age_s: float = 0.0  # time since the fix was received; it is moved forward by it
+    fix_type: int = FixType.RTK_FIXED  # GNSS_Position.FixType
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,14 +183,17 @@ class EcuParams:
     controller: ControllerParams = field(default_factory=ControllerParams)
     ego_position: EgoPositionParams = field(default_factory=EgoPositionParams)
     gnss_accuracy_limit_m: float = 2.0  # assumption: RTK fix < 0.5 m (paper); 2 m = degraded
+    standalone_accuracy_limit_m: float = 15.0  # a standalone fix: see the module docstring
     v2x_max_age_s: float = 0.5  # assumption: older remote-vehicle states are ignored
     path_half_width_m: float = 2.5  # an object this close to the ego's line is on its path
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ego_length_m) and self.ego_length_m > 0.0):
             raise ValueError("ego_length_m must be finite and > 0")
-        if not (math.isfinite(self.gnss_accuracy_limit_m) and self.gnss_accuracy_limit_m > 0.0):
-            raise ValueError("gnss_accuracy_limit_m must be finite and > 0")
+        for name in ("gnss_accuracy_limit_m", "standalone_accuracy_limit_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0")
         if not (math.isfinite(self.v2x_max_age_s) and self.v2x_max_age_s >= 0.0):
             raise ValueError("v2x_max_age_s must be finite and >= 0")
 
@@ -327,13 +341,20 @@ def _availability(inputs: EcuInputs, params: EcuParams, connected: bool) -> _Ava
         math.isfinite(v)
         for v in (gnss.x_m, gnss.y_m, gnss.heading_rad, gnss.speed_mps, gnss.accuracy_m, gnss.age_s)
     )
-    if gnss is not None and gnss_valid and gnss.accuracy_m > params.gnss_accuracy_limit_m:
+    if gnss is not None and gnss_valid and gnss.accuracy_m > _accuracy_limit_m(gnss, params):
         gnss_valid = False
     if connected and not gnss_valid:
         flags |= FaultFlag.GNSS
     gnss_ok = gnss_valid and not flags & FaultFlag.GNSS
     connected_ok = connected and speed_ok and gnss_ok and not flags & FaultFlag.V2X
     return _Availability(flags, ego_speed, measured_decel, radar_ok, gnss, connected_ok)
+
+
+def _accuracy_limit_m(gnss: EgoGnss, params: EcuParams) -> float:
+    """The reported accuracy a connected function accepts (module docstring)."""
+    if gnss.fix_type == FixType.STANDALONE:
+        return params.standalone_accuracy_limit_m
+    return params.gnss_accuracy_limit_m
 
 
 @dataclass(frozen=True, slots=True)
