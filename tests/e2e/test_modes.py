@@ -166,8 +166,8 @@ def test_a_dut_that_exits_or_never_answers_fails(
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["run", "--mu", "0"], "mu"),
-        (["run", "--ego-kph", "250"], "ego_kph"),
+        (["run", "--mu", "0"], "--mu: 0.0 is outside (0, 1.5]"),
+        (["run", "--ego-kph", "250"], "--ego-kph: 250.0 is out of range (0-200 km/h)"),
         (["run", "--trace", "x.txt"], "unknown trace format"),
         (["run", "--mode", "inprocess", "--dut", "external"], "--dut external needs"),
     ],
