@@ -1,4 +1,4 @@
-"""Recording the bus to candump-style trace files (``.log`` is ``candump -L``; ``.asc``, ``.blf``).
+"""Recording the bus to trace files (``.log`` is ``candump -L``; ``.asc``, ``.blf``, ``.mf4``).
 
 :class:`TraceRecorder` writes every frame a bus receives (or every frame it is handed, as a plain
 ``can.Listener``) with python-can's own writers. Reading, decoding and statistics of traces are
@@ -18,7 +18,7 @@ import can
 
 from aeb_hil.bus.errors import HilError
 
-TRACE_SUFFIXES = (".log", ".asc", ".blf")
+TRACE_SUFFIXES = (".log", ".asc", ".blf", ".mf4")
 LOG_CHANNEL = "can0"  # channel name written to .log lines of frames that carry none (remote bus)
 RECV_POLL_S = 0.1  # longest blocking receive of the recording loop (signals are seen this fast)
 DRAIN_QUIET_S = 0.2  # threaded drain: the bus counts as quiet after this long without a frame
@@ -42,6 +42,10 @@ def trace_writer(path: str | Path) -> can.Listener:
             return can.CanutilsLogWriter(path, channel=LOG_CHANNEL)
         if suffix == ".asc":
             return can.ASCWriter(path)
+        if suffix == ".mf4":
+            from aeb_hil.bus.mf4 import Mf4Writer  # asammdf is optional (a one-line error)
+
+            return Mf4Writer(path)
         return can.BLFWriter(path)
     except OSError as exc:
         raise HilError(f"{path}: cannot write: {exc.strerror or exc}") from None

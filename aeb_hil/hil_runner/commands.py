@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from aeb_hil.bus.errors import HilError
+from aeb_hil.bus.recorder import TRACE_SUFFIXES
 from aeb_hil.bus.rt import MODES as RT_MODES
 from aeb_hil.hil_runner.scenario import (
     FIELDS,
@@ -32,7 +33,6 @@ from aeb_hil.hil_runner.sweep import (
 )
 from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S
 
-TRACE_SUFFIXES = (".log", ".asc", ".blf")
 SERIES_STEP_S = 0.01  # time series in the result JSON are decimated to the ECU period
 
 
@@ -162,7 +162,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "says which were in force (default %(default)s)",
     )
     p.add_argument(
-        "--trace", type=Path, default=None, metavar="FILE", help="record the bus (.log/.asc/.blf)"
+        "--trace",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="record the bus (.log/.asc/.blf/.mf4)",
     )
     p.add_argument(
         "--json", type=Path, default=None, metavar="FILE", help="write the result JSON here"

@@ -98,6 +98,12 @@ def _check_complete(path: Path, suffix: str) -> None:
             f.seek(max(0, size - 256))
             if ASC_END not in f.read():
                 raise HilError(f"{path}: truncated (no '{ASC_END.decode()}' at the end)")
+        elif suffix == ".mf4":
+            from aeb_hil.bus.mf4 import MF4_MAGIC, require_asammdf
+
+            require_asammdf()
+            if f.read(len(MF4_MAGIC)) != MF4_MAGIC:
+                raise HilError(f"{path}: not an MDF file (bad header)")
         else:
             from can.io.blf import FILE_HEADER_STRUCT
 
@@ -532,16 +538,21 @@ def stats_json(stats: TraceStats) -> dict[str, Any]:
 
 # --- command line ----------------------------------------------------------------------------
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("trace", help="record, decode and analyse bus traces (.log/.asc/.blf)")
+    p = sub.add_parser(
+        "trace", help="record, decode, convert and analyse bus traces (.log/.asc/.blf/.mf4)"
+    )
     tsub = p.add_subparsers(dest="trace_command", metavar="ACTION", required=True)
 
     rec = tsub.add_parser(
         "record",
         help="record every frame on the bus",
-        description="Record every frame on the bus to PATH (.log candump -L, .asc, .blf).",
+        description="Record every frame on the bus to PATH (.log candump -L, .asc, .blf, .mf4).",
     )
     rec.add_argument(
-        "path", type=Path, metavar="PATH", help="file to write (.log candump -L, .asc or .blf)"
+        "path",
+        type=Path,
+        metavar="PATH",
+        help="file to write (.log candump -L, .asc, .blf or .mf4)",
     )
     rec.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s")
     rec.add_argument("--count", type=int, default=None, metavar="N", help="stop after N frames")
@@ -553,7 +564,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="one line per frame with decoded signals",
         description="Decode a trace: time, message, signals (VAL_ labels), E2E problems marked.",
     )
-    dec.add_argument("path", type=Path, metavar="PATH", help="trace file (.log, .asc or .blf)")
+    dec.add_argument(
+        "path", type=Path, metavar="PATH", help="trace file (.log, .asc, .blf or .mf4)"
+    )
     dec.add_argument(
         "--dbc",
         type=Path,
@@ -562,6 +575,35 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)",
     )
     dec.set_defaults(func=cmd_decode)
+
+    conv = tsub.add_parser(
+        "convert",
+        help="a trace as an ASAM MDF 4 measurement (.mf4), decoded, with the run's truth",
+        description="Convert a trace (.log/.asc/.blf/.mf4) to ASAM MDF 4 bus logging for "
+        "asammdf, CANape or CANoe; --decode adds every DBC signal as a channel in physical "
+        "units, --truth the run's ground truth on the same time base.",
+    )
+    conv.add_argument("path", type=Path, metavar="PATH", help="trace file to convert")
+    conv.add_argument("output", type=Path, metavar="OUT", help="the .mf4 file to write")
+    conv.add_argument(
+        "--decode", action="store_true", help="add the decoded signals (physical values, units)"
+    )
+    conv.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        metavar="RUN_JSON",
+        help="add the ground truth of this hil run --json result (needs --decode and a trace "
+        "on simulated time: lockstep or inprocess)",
+    )
+    conv.add_argument(
+        "--dbc",
+        type=Path,
+        nargs="+",
+        default=list(DEFAULT_DBCS),
+        help="DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)",
+    )
+    conv.set_defaults(func=cmd_convert)
 
     st = tsub.add_parser(
         "stats",
@@ -572,7 +614,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "AEB_BrakeRequest period, the ECU's reaction latency (the radar/V2X frame after which "
         "BrakeRequestActive goes 1 -> that request frame) and its input-to-output latency.",
     )
-    st.add_argument("path", type=Path, metavar="PATH", help="trace file (.log, .asc or .blf)")
+    st.add_argument("path", type=Path, metavar="PATH", help="trace file (.log, .asc, .blf or .mf4)")
     st.add_argument(
         "--dbc",
         type=Path,
@@ -583,6 +625,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     st.add_argument("--bitrate", type=int, default=BITRATE_BPS, help="bit/s (default %(default)s)")
     st.add_argument("--json", type=Path, default=None, metavar="OUT", help="write stats as JSON")
     st.set_defaults(func=cmd_stats)
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from aeb_hil.hil_runner.commands import check_outputs
+    from aeb_hil.hil_runner.mf4 import convert
+
+    inputs = (args.path, *((args.truth,) if args.truth else ()))
+    check_outputs(args.output, inputs=inputs)
+    summary = convert(args.path, args.output, dbcs=args.dbc, truth=args.truth, decode=args.decode)
+    extra = f", {summary['channels']} decoded channels" if args.decode else ""
+    if summary["truth_channels"]:
+        extra += f", {summary['truth_channels']} truth channels"
+    print(f"mf4: {args.output} ({summary['frames']} frames, {summary['duration_s']:g} s{extra})")
+    return 0
 
 
 def cmd_record(args: argparse.Namespace) -> int:

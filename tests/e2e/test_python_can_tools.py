@@ -1,0 +1,84 @@
+"""Issue 15: python-can's own tools on the bench's default bus (the loopback broker, whose URL
+carries the bus token): ``python -m can.logger`` records it, ``python -m can.viewer`` shows it."""
+
+from __future__ import annotations
+
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from aeb_hil.bus.broker import BrokerProcess, ensure_broker
+from aeb_hil.hil_runner.trace import read_trace
+
+FRAMES = 50
+ID = 0x123
+pytestmark = pytest.mark.slow  # python-can's start-up in three processes: ~10 s
+
+
+@pytest.fixture
+def broker() -> Iterator[BrokerProcess]:
+    _url, handle = ensure_broker(0)  # a private broker, as `hil bus` runs the shared one
+    yield handle
+    handle.stop()
+
+
+def _send(url: str, count: int) -> None:
+    with can.Bus(interface="remote", channel=url) as bus:
+        for i in range(count):
+            bus.send(can.Message(arbitration_id=ID, data=bytes([i, 0xA5]), is_extended_id=False))
+
+
+def test_can_logger_records_the_default_bus(broker: BrokerProcess, tmp_path: Path) -> None:
+    out = tmp_path / "logged.log"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "can.logger", "-i", "remote", "-c", broker.url, "-f", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()  # "Connected to RemoteBus: ..." once it is on the bus
+        assert "Connected" in line, line + (proc.stderr.read() if proc.stderr else "")
+        _send(broker.url, FRAMES)
+        time.sleep(1.0)  # two OS processes over loopback TCP: let the logger take them
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    frames = [m for m in read_trace(out) if m.arbitration_id == ID]
+    assert [m.data[0] for m in frames] == list(range(FRAMES))
+
+
+def test_can_viewer_shows_the_default_bus(broker: BrokerProcess) -> None:
+    pid, fd = pty.fork()  # can.viewer is a curses program: it needs a terminal
+    if pid == 0:  # pragma: no cover - the child
+        os.execv(
+            sys.executable, [sys.executable, "-m", "can.viewer", "-i", "remote", "-c", broker.url]
+        )
+    screen = b""
+    try:
+        with can.Bus(interface="remote", channel=broker.url) as bus:
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and b"0x123" not in screen:
+                bus.send(can.Message(arbitration_id=ID, data=b"\x01\x02", is_extended_id=False))
+                ready, _, _ = select.select([fd], [], [], 0.2)
+                if ready:
+                    try:
+                        screen += os.read(fd, 65536)
+                    except OSError:
+                        break
+        assert b"0x123" in screen and b"01 02" in screen
+    finally:
+        os.write(fd, b"q")
+        _, status = os.waitpid(pid, 0)
+        os.close(fd)
+    assert os.waitstatus_to_exitcode(status) == 0
