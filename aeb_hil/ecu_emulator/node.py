@@ -51,6 +51,12 @@ class EcuNodeParams:
     e2e_fault_hold_s: float = 0.5  # FaultFlags E2E/SECURITY stay set this long after an event
     tracker: TrackerParams = field(default_factory=TrackerParams)  # act on confirmed tracks only
     trust: TrustParams = field(default_factory=TrustParams)  # when the tyre estimate counts
+    # Start-up: until the first input frame is stored, for at most this long after the first
+    # tick, a missing input is "not yet received", not a fault (the plant has not started).
+    # Before, every trace began with AebState=Fault, FaultFlags=31 and every clean run listed
+    # speed, imu, radar, gnss, v2x in ecu_fault_flags (issue 15). The functions are
+    # unavailable all the same: no input, no braking.
+    startup_s: float = 0.3
 
 
 class _Latest:
@@ -102,6 +108,8 @@ class EcuNode:
         self.friction: FrictionEstimate | None = None
         self.ticks = 0
         self._last_tick_ns: int | None = None
+        self._first_tick_ns: int | None = None
+        self._starting = True  # until the first input frame is stored (startup_s at most)
         tick_steps = period_steps(codec, "AEB_BrakeRequest")
         self.tick_period_steps = tick_steps
         self.tick_period_s: float = codec.cycle_time_s("AEB_BrakeRequest") or 0.0
@@ -196,6 +204,14 @@ class EcuNode:
         self._last_tick_ns = now_ns
         self._update_friction(now_ns)
         self.state, out = logic.step(self.state, self.snapshot(now_ns), self.params, dt_s)
+        if self._first_tick_ns is None:
+            self._first_tick_ns = now_ns
+        if self._starting:
+            started = any(name.startswith(INPUT_PREFIXES) for name in self.receiver.names())
+            elapsed = now_ns - self._first_tick_ns >= round(self.node_params.startup_s * NS_PER_S)
+            self._starting = not (started or elapsed)
+        if self._starting:
+            out = _starting_up(out)
         self.outputs = out
         frames = [self._brake_request(out, now_s)]
         if self.ticks % self._every["AEB_Status"] == 0:
@@ -262,6 +278,22 @@ class EcuNode:
             timestamp=now_s,
             saturate=True,
         )
+
+
+#: the frames whose arrival ends the start-up: the inputs the functions use
+INPUT_PREFIXES = ("ESC_VehicleSpeed", "ACU_IMU", "Radar", "GNSS_", "V2X_Remote", "V2X_Friction")
+
+#: the fault bits that mean "an input group is missing or stale" (not E2E or SECURITY events)
+MISSING_INPUT_FLAGS = (
+    FaultFlag.SPEED | FaultFlag.IMU | FaultFlag.RADAR | FaultFlag.GNSS | FaultFlag.V2X
+) | FaultFlag.TYRE
+
+
+def _starting_up(out: logic.EcuOutputs) -> logic.EcuOutputs:
+    """The outputs during start-up: inputs not received yet are not reported as faults."""
+    flags = int(out.fault_flags) & ~int(MISSING_INPUT_FLAGS)
+    state = AebState.STANDBY if out.state == AebState.FAULT else out.state
+    return replace(out, fault_flags=flags, state=state)
 
 
 def make_params(system: str) -> logic.EcuParams:

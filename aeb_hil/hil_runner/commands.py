@@ -238,6 +238,15 @@ def series(truth: dict[str, Any], step_s: float = SERIES_STEP_S) -> dict[str, li
     )
     out = {k: np.asarray(truth[k])[::stride].round(5).tolist() for k in keys}
     out["ego_decel_mps2"] = (-np.asarray(truth["ego_accel_mps2"])[::stride]).round(5).tolist()
+    for key in ("ecu_state", "ecu_stage", "ecu_ttc_s"):  # what the DUT said (plots)
+        if key in truth:
+            values = np.asarray(truth[key])[::stride].round(5)
+            out[key] = [None if math.isnan(v) else float(v) for v in values]
+    if "target_y_m" in truth and "target_heading_rad" in truth:
+        # the target centre's distance to the ego's path (the x axis), along its own heading
+        y = np.asarray(truth["target_y_m"])[::stride]
+        heading = np.asarray(truth["target_heading_rad"])[::stride]
+        out["target_to_path_m"] = (-y * np.sin(heading)).round(5).tolist()
     return out
 
 
@@ -364,6 +373,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     wall_s = time.monotonic() - started
     record = dict(result.record)
     record["wall_s"] = round(wall_s, 3)
+    record["dut"] = args.dut_cmd or ("external (started by hand)" if external else "builtin")
+    record.update(provenance())
     print(format_verdict(record))
     if args.trace is not None:
         print(f"trace: {args.trace} ({result.trace_frames} frames)")
@@ -380,6 +391,34 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 EXIT_INVALID = 3  # the bench could not run the scenario as specified (docs/dut-contract.md)
+
+
+def provenance() -> dict[str, Any]:
+    """Who made a result, for the report: tool version, git commit (None outside a checkout),
+    UTC date."""
+    import datetime
+    import subprocess
+    from importlib import metadata
+
+    try:
+        version: str | None = metadata.version("aeb-hil")
+    except metadata.PackageNotFoundError:
+        version = None
+    commit = None
+    try:
+        proc = subprocess.run(
+            ["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+        if proc.returncode == 0 and proc.stdout.strip():
+            commit = proc.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    now = datetime.datetime.now(datetime.UTC).replace(microsecond=0)
+    return {"tool_version": version, "git_commit": commit, "date_utc": now.isoformat()}
 
 
 def exit_status(record: dict[str, Any]) -> int:
@@ -457,6 +496,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     wall_s = time.monotonic() - started
     summary = summarise(runs, args.grid)
     summary.update({"wall_s": round(wall_s, 2), "runs_per_s": round(len(runs) / wall_s, 2)})
+    summary.update({"mode": args.mode, "seed": args.seed, **provenance()})
     args.json.write_text(
         json.dumps({"grid": args.grid, "runs": runs, "summary": summary}, indent=1)
     )

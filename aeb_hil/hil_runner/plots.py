@@ -47,6 +47,8 @@ SERIES_KEYS = (
     "ego_decel_mps2",
     "brake_pedal_cmd",
 )
+# drawn when present (results written before they existed lack them)
+OPTIONAL_SERIES_KEYS = ("ecu_state", "ecu_stage", "ecu_ttc_s", "target_to_path_m")
 
 # cell categories of a grid map, in colour-map order
 AVOIDED, COLLISION, NO_RESULT = 0, 1, 2
@@ -114,7 +116,7 @@ def series_arrays(record: Mapping[str, Any]) -> dict[str, npt.NDArray[np.float64
     if missing:
         raise HilError(f"run series lacks {', '.join(missing)}")
     out: dict[str, npt.NDArray[np.float64]] = {}
-    for key in SERIES_KEYS:
+    for key in (*SERIES_KEYS, *(k for k in OPTIONAL_SERIES_KEYS if k in series)):
         values = series[key]
         try:
             arr = np.asarray([math.nan if v is None else v for v in values], dtype=np.float64)
@@ -155,10 +157,13 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
     brake_i = None if brake_d is None else _first_index_at_or_below(dist, float(brake_d))
     # where the ego stopped: first sample at or below the verdict's standstill speed
     stop_i = _first_index_at_or_below(s["ego_speed_mps"], STOP_SPEED_MPS)
+    if stop_i is None and record.get("stop_distance_m") is not None:
+        stop_i = len(t) - 1  # the run ended at standstill between two samples of the series
     if collision or stop_i == 0:
         stop_i = None
 
     _decel_panel(ax_decel, s, record.get("mu"))
+    _stage_bands(ax_decel, s)
     _pedal_panel(ax_pedal, s)
     _speed_panel(ax_speed, s, record, brake_i, stop_i)
     for i, color in ((brake_i, "C1"), (stop_i, "C2")):
@@ -199,7 +204,8 @@ def _decel_panel(ax: Axes, s: Mapping[str, np.ndarray], mu: Any) -> None:
             color="0.4",
             ls=":",
             lw=1.0,
-            label=f"friction limit μ·g = {mu * G_MPS2:.2f} m/s²",
+            label=f"tyre friction limit μ·g = {mu * G_MPS2:.2f} m/s² (drag, rolling resistance "
+            "add a little)",
         )
         top = max(top, mu * G_MPS2)
     ax.set_ylim(top=1.35 * top)  # headroom for the legend above the curves
@@ -208,12 +214,69 @@ def _decel_panel(ax: Axes, s: Mapping[str, np.ndarray], mu: Any) -> None:
     ax.tick_params(labelbottom=False)
 
 
+STAGE_COLORS = {1: "#fff3c4", 2: "#ffe0b2", 3: "#ffcdd2", 4: "#dcedc8", 5: "#f8bbd0"}
+
+
+def _stage_bands(ax: Axes, s: Mapping[str, np.ndarray]) -> None:
+    """Shade the time the DUT braked in each AebStage (from its AEB_BrakeRequest frames)."""
+    if "ecu_stage" not in s:
+        return
+    from aeb_hil.dbc.enums import AebStage
+
+    t, stage = s["t_s"], np.nan_to_num(s["ecu_stage"]).astype(int)
+    active = s["decel_request_mps2"] > 0.0
+    shown: set[int] = set()
+    start = None
+    for i in range(len(t) + 1):
+        current = stage[i] if i < len(t) and active[i] else 0
+        previous = stage[i - 1] if 0 < i <= len(t) and active[i - 1] else 0
+        if current != previous:
+            if previous and start is not None:
+                try:
+                    name = AebStage(previous).name.replace("_", " ").lower()
+                except ValueError:
+                    name = f"stage {previous}"
+                ax.axvspan(
+                    t[start],
+                    t[min(i, len(t) - 1)],
+                    color=STAGE_COLORS.get(previous, "#eeeeee"),
+                    alpha=0.8,
+                    lw=0,
+                    zorder=0,
+                    label=None if previous in shown else f"stage: {name}",
+                )
+                shown.add(previous)
+            start = i if current else None
+
+
 def _pedal_panel(ax: Axes, s: Mapping[str, np.ndarray]) -> None:
-    ax.plot(s["t_s"], s["brake_pedal_cmd"], drawstyle="steps-post", color="C2", lw=1.4)
+    ax.plot(
+        s["t_s"], s["brake_pedal_cmd"], drawstyle="steps-post", color="C2", lw=1.4, label="pedal"
+    )
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("brake pedal cmd [0..1]")
-    ax.set_title("Brake pedal command", fontsize=11)
+    ax.set_title("Brake pedal command, TTC and the target", fontsize=11)
+    handles, labels = ax.get_legend_handles_labels()
+    if "ecu_ttc_s" in s and np.isfinite(s["ecu_ttc_s"]).any():
+        twin = ax.twinx()
+        twin.plot(s["t_s"], s["ecu_ttc_s"], color="C4", lw=1.0, ls="--", label="DUT's TTC")
+        if "target_to_path_m" in s:
+            speed = np.maximum(np.abs(np.gradient(s["target_to_path_m"], s["t_s"])), 1e-3)
+            ahead = s["target_to_path_m"] / speed
+            twin.plot(
+                s["t_s"],
+                np.where(ahead > 0, ahead, np.nan),
+                color="0.5",
+                lw=1.0,
+                ls=":",
+                label="target to the ego's path [s]",
+            )
+        twin.set_ylim(0.0, 5.2)
+        twin.set_ylabel("time [s]")
+        more_h, more_l = twin.get_legend_handles_labels()
+        handles, labels = handles + more_h, labels + more_l
+    ax.legend(handles, labels, loc="upper left", fontsize=7, framealpha=0.9)
 
 
 def _speed_panel(
@@ -243,8 +306,14 @@ def _speed_panel(
         label = f"collision: impact at {_num(record.get('impact_speed_kph'), '.1f')} km/h"
         ax.plot(dist[-1], speed_kph[-1], "X", ms=11, color=RED, label=label)
     elif stop_i is None:  # neither stopped nor hit: the run ended, e.g. the target cleared
-        reason = record.get("end_reason") or "end"
-        label = f"run ends ({reason}): {speed_kph[-1]:.1f} km/h, {dist[-1]:.1f} m to go"
+        entry = record.get("path_entry_speed_kph")
+        if isinstance(entry, int | float):  # the verdict's words: crossed, not "to go"
+            label = (
+                f"entered the target's path at {entry:.1f} km/h (no contact: the target had gone)"
+            )
+        else:
+            reason = record.get("end_reason") or "end"
+            label = f"run ends ({reason}): {speed_kph[-1]:.1f} km/h, {dist[-1]:.1f} m to go"
         ax.plot(dist[-1], speed_kph[-1], "o", ms=7, mfc="white", color="C0", label=label)
     finite = dist[np.isfinite(dist)]
     if finite.size:
@@ -324,12 +393,35 @@ def grid_cells(
     return cat, impact, errored
 
 
+MARGIN_FULL_M = 10.0  # an avoided cell with this minimum gap or more is the darkest green
+
+
+def grid_margins(
+    runs: Sequence[Mapping[str, Any]], egos: Sequence[float], targets: Sequence[float]
+) -> npt.NDArray[np.float64]:
+    """The smallest ``min_gap_m`` of the avoided runs of each cell (NaN where none)."""
+    gaps = np.full((len(egos), len(targets)), np.nan)
+    row = {v: i for i, v in enumerate(egos)}
+    col = {v: j for j, v in enumerate(targets)}
+    for run in runs:
+        gap = run.get("min_gap_m")
+        if "error" in run or run.get("collision") or not isinstance(gap, int | float):
+            continue
+        try:
+            i, j = row[float(run["ego_kph"])], col[float(run["target_kph"])]
+        except (KeyError, TypeError, ValueError):
+            continue
+        gaps[i, j] = gap if math.isnan(gaps[i, j]) else min(gaps[i, j], gap)
+    return gaps
+
+
 def group_title(key: GroupKey, runs: Sequence[Mapping[str, Any]], grid: Any) -> str:
     system, fld, mu, mu_map = key
     map_text = "" if mu_map == mu else f" (map {_num(mu_map, 'g')})"
     ok = [r for r in runs if "error" not in r]
     avoided = sum(1 for r in ok if not r.get("collision"))
-    text = f"{system}, {fld} field, μ={_num(mu, 'g', '?')}{map_text}: {avoided}/{len(runs)} avoided"
+    # two lines, so that two panels side by side keep their whole titles
+    text = f"{system}, {fld} field, μ={_num(mu, 'g', '?')}{map_text}\n{avoided}/{len(runs)} avoided"
     if grid == "ncap-cccscp" and runs:
         text += f", score {100.0 * avoided / len(runs):.1f} %"
     return text
@@ -346,6 +438,25 @@ def _draw_grid(
     ax.imshow(cat, cmap=GRID_CMAP, vmin=-0.5, vmax=2.5, aspect="equal", interpolation="nearest")
     n = max(len(egos), len(targets), 1)
     size = float(np.clip(100.0 / n, 5.5, 10.0))  # 12x12 cells -> 8.3 pt, 7x7 -> 10 pt
+    gaps = grid_margins(runs, egos, targets)
+    shown = (cat == AVOIDED) & np.isfinite(gaps)
+    if shown.any():  # the margin of an avoided cell: paler green = closer to the target
+        from matplotlib import colormaps
+
+        shade = colormaps["Greens"](0.35 + 0.6 * np.clip(gaps / MARGIN_FULL_M, 0.0, 1.0))
+        shade[~shown] = (0.0, 0.0, 0.0, 0.0)
+        ax.imshow(shade, aspect="equal", interpolation="nearest")
+        for i, j in zip(*np.nonzero(shown), strict=True):
+            dark = gaps[i, j] > 0.6 * MARGIN_FULL_M
+            ax.text(
+                j,
+                i,
+                f"{gaps[i, j]:.1f}",
+                ha="center",
+                va="center",
+                fontsize=size * 0.75,
+                color="white" if dark else "0.15",
+            )
     for i, j in zip(*np.nonzero(cat == COLLISION), strict=True):
         ax.text(
             j,
@@ -377,11 +488,12 @@ def _draw_grid(
 
 def _legend(fig: Figure) -> None:
     handles = [
-        Patch(color=GREEN, label="avoided"),
+        Patch(color=GREEN, label="avoided (minimum gap, m: paler = closer)"),
         Patch(color=RED, label="collision (impact speed, km/h)"),
         Patch(color=GREY, label="run failed (err) / no run"),
     ]
-    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=9, frameon=False)
+    ncol = 3 if fig.get_size_inches()[0] >= 10.0 else 1  # one panel: stacked, so none is cut
+    fig.legend(handles=handles, loc="outside lower center", ncol=ncol, fontsize=9, frameon=False)
 
 
 def _groups_of(sweep: Mapping[str, Any]) -> list[tuple[GroupKey, list[Mapping[str, Any]]]]:
@@ -421,6 +533,12 @@ def sweep_figure(sweep: Mapping[str, Any]) -> Figure:
     """All grid maps of a sweep in one figure (two per row); it grows with the group count."""
     groups = _groups_of(sweep)
     fig = Figure(figsize=_figsize(len(groups)), layout="constrained")
+    runs = sum(len(r) for _, r in groups)
+    fig.suptitle(
+        f"hil sweep --grid {sweep.get('grid')}: {runs} runs in {len(groups)} group(s)",
+        fontsize=13,
+        fontweight="bold",
+    )
     return _group_figure(fig, groups, sweep.get("grid"))
 
 

@@ -313,8 +313,17 @@ def run_processes(
             count = recorder.count
             invalid += _trace_loss(trace_path)
     record = result_record(scenario, truth, dut_faults=faults, invalid_reasons=invalid)
-    record["bus"] = f"{config.get('interface')} {config.get('channel')}"
+    record["bus"] = f"{config.get('interface')} {_without_token(config.get('channel'))}"
     return RunResult(record, truth, None if count is None else int(count))
+
+
+def _without_token(channel: object) -> str:
+    """A broker URL without its token (the path), for results and reports that get shared."""
+    text = str(channel)
+    if text.startswith(("ws://", "wss://")):
+        scheme, _, rest = text.partition("://")
+        return f"{scheme}://{rest.split('/', 1)[0]}/<token>"
+    return text
 
 
 def _watch(

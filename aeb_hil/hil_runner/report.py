@@ -54,6 +54,8 @@ RUN_ROWS: tuple[tuple[str, str, str], ...] = (
     ("loss", "5G loss probability", "g"),
     ("seed", "seed", ""),
     ("mode", "mode", ""),
+    ("dut", "device under test", ""),
+    ("bus", "bus", ""),
     ("collision", "collision", ""),
     ("impact_speed_kph", "impact speed [km/h]", ".1f"),
     ("min_gap_m", "minimum gap [m]", ".2f"),
@@ -65,8 +67,59 @@ RUN_ROWS: tuple[tuple[str, str, str], ...] = (
     ("duration_s", "simulated time [s]", ".2f"),
     ("end_reason", "end reason", ""),
     ("wall_s", "wall time [s]", ".2f"),
+    ("date_utc", "run at (UTC)", ""),
+    ("tool_version", "aeb-hil version", ""),
+    ("git_commit", "git commit", ""),
     ("error", "error", ""),
 )
+
+#: extra keys of a run record: (label, how to show the value)
+EXTRA_LABELS: dict[str, str] = {
+    "first_trigger": "what started the braking",
+    "first_stage": "first braking stage",
+    "ecu_stages": "braking stages seen",
+    "ecu_states": "ECU states seen",
+    "ecu_fault_flags": "ECU fault flags seen (AEB_Status)",
+    "dut_faults": "DUT faults",
+    "invalid_reasons": "why the run is invalid",
+    "request_start_s": "brake request started [s]",
+    "request_start_distance_m": "brake request started, before conflict point [m]",
+    "path_entry_speed_kph": "entered the target's path at [km/h]",
+    "end_speed_kph": "ego speed when the run ended [km/h]",
+    "end_distance_to_path_m": "ego front to the target's path when the run ended [m]",
+    "brake_command_timeouts": "brake command timeouts",
+    "brake_command_rejected": "brake commands rejected (E2E/range)",
+    "variant": "target motion",
+    "label": "label",
+}
+
+
+def _human(key: str, value: Any) -> str:
+    """A record value as a person reads it: enum names, lists joined, nothing Pythonic."""
+    from aeb_hil.dbc.enums import AebStage, AebTrigger
+
+    enums: dict[str, Any] = {"first_trigger": AebTrigger, "first_stage": AebStage}
+    if key in enums and isinstance(value, int) and not isinstance(value, bool):
+        try:
+            return str(enums[key](value).name).lower().replace("_", " ")
+        except ValueError:
+            return str(value)
+    if isinstance(value, list | tuple):
+        if not value:
+            return "none"
+        parts = []
+        for item in value:
+            if isinstance(item, Mapping):
+                kind, t_s = item.get("kind", ""), item.get("t_s")
+                when = f" at {fmt(t_s, '.3f')} s" if t_s is not None else ""
+                parts.append(f"{kind}{when}: {item.get('detail', '')}".strip(": "))
+            else:
+                parts.append(str(item).replace("-", " ") if key == "ecu_stages" else str(item))
+        return "; ".join(parts) if any(isinstance(i, Mapping) for i in value) else ", ".join(parts)
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k} {fmt(v)}" for k, v in value.items())
+    return fmt(value)
+
 
 CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2em auto;
@@ -222,7 +275,8 @@ def run_section(path: Path, record: Mapping[str, Any], anchor: str) -> str:
         rows.append(f"<tr><th>{esc(label)}</th><td>{cell}</td></tr>")
     known = {k for k, _, _ in RUN_ROWS} | {"series"}
     for key in sorted(k for k in record if k not in known):  # extras, e.g. first_trigger
-        rows.append(f"<tr><th>{esc(key)}</th><td>{esc(fmt(record[key]))}</td></tr>")
+        label = EXTRA_LABELS.get(key, key.replace("_", " "))
+        rows.append(f"<tr><th>{esc(label)}</th><td>{esc(_human(key, record[key]))}</td></tr>")
     parts = [
         f'<h2 id="{anchor}">Run: {esc(path.name)}</h2>',
         f"<p>{esc(scenario_text(record))}: {verdict_html(record)}</p>",
@@ -256,10 +310,19 @@ def sweep_section(path: Path, data: Mapping[str, Any], anchor: str) -> str:
         facts.append(f"{esc(fmt(stored['wall_s'], '.1f'))} s wall time")
     if "runs_per_s" in stored:
         facts.append(f"{esc(fmt(stored['runs_per_s'], '.1f'))} runs/s")
+    for key, label in (("mode", "mode"), ("seed", "seed"), ("date_utc", "run at (UTC)")):
+        if stored.get(key) is not None:
+            facts.append(f"{label} {esc(stored[key])}")
+    if stored.get("tool_version") or stored.get("git_commit"):
+        facts.append(
+            f"aeb-hil {esc(stored.get('tool_version') or '?')} "
+            f"(git {esc(stored.get('git_commit') or 'unknown')})"
+        )
     parts.append(f"<p>{', '.join(facts)}.</p>")
 
     parts.append("<h3>Summary per group</h3>")
     rows = []
+    scored = any(g.get("score") is not None for g in groups)  # NCAP grids only
     for g in groups:
         cells = g["cells"]
         score = g.get("score")
@@ -275,7 +338,11 @@ def sweep_section(path: Path, data: Mapping[str, Any], anchor: str) -> str:
                 (esc(g["errors"]), True),
                 (esc(g["activations"]), True),
                 (esc(fmt(100.0 * g["avoided"] / cells if cells else None, ".1f")), True),
-                (esc("-" if score is None else f"{100.0 * score:.1f}"), True),
+                *(
+                    [(esc("-" if score is None else f"{100.0 * score:.1f}"), True)]
+                    if scored
+                    else []
+                ),
             ]
         )
     headers = [
@@ -289,7 +356,7 @@ def sweep_section(path: Path, data: Mapping[str, Any], anchor: str) -> str:
         "errors",
         "AEB activations",
         "avoided [%]",
-        "NCAP score [%]",
+        *(["NCAP score [%]"] if scored else []),
     ]
     parts.append(table(headers, rows))
     if grid == "ncap-cccscp":
@@ -368,7 +435,10 @@ def render_report(paths: Sequence[Path]) -> str:
     """The HTML text of the report of ``paths`` (all inputs are read and checked first)."""
     if not paths:
         raise HilError("no result files given")
+    from aeb_hil.hil_runner.commands import provenance
+
     loaded = [(Path(p), *load_result(Path(p))) for p in paths]
+    made = provenance()
     toc = []
     sections = []
     for n, (path, kind, data) in enumerate(loaded):
@@ -388,7 +458,9 @@ def render_report(paths: Sequence[Path]) -> str:
             "<title>aeb-hil report</title>",
             f"<style>{CSS}</style></head><body>",
             "<h1>aeb-hil report</h1>",
-            f'<p class="note">{len(loaded)} result file(s). Figures are embedded; '
+            f'<p class="note">{len(loaded)} result file(s); report made {esc(made["date_utc"])}'
+            f" by aeb-hil {esc(made['tool_version'] or '?')}"
+            f" (git {esc(made['git_commit'] or 'unknown')}). Figures are embedded; "
             "this page needs no network.</p>",
             f"<nav><ul>{''.join(toc)}</ul></nav>",
             *sections,

@@ -172,6 +172,9 @@ class PlantNode:
         self.ecu_fault_flags_seen = 0
         self.ecu_states_seen: set[int] = set()
         self.ecu_stages_seen: set[int] = set()  # AebStage of the requests while active
+        self.cmd_state = 0  # AebState / AebStage of the latest valid request (truth)
+        self.cmd_stage = 0
+        self.status_ttc_s = math.nan  # AEB_Status.Ttc while TtcValid (truth)
 
         self.k = 0
         self.end_reason: str | None = None
@@ -256,10 +259,14 @@ class PlantNode:
             if self.cmd_active and self.first_stage is None:
                 self.first_stage = int(sig["AebStage"])
             self.ecu_states_seen.add(int(sig["AebState"]))
+            self.cmd_state = int(sig["AebState"])
+            self.cmd_stage = int(sig["AebStage"])
             if self.cmd_active:
                 self.ecu_stages_seen.add(int(sig["AebStage"]))
         elif frame.name == AEB_STATUS and frame.fresh:
             self.last_trigger = int(frame.signals["AebTrigger"])
+            valid = bool(frame.signals.get("TtcValid", 0))
+            self.status_ttc_s = float(frame.signals["Ttc"]) if valid else math.nan
             self.ecu_fault_flags_seen |= int(frame.signals["FaultFlags"])
             if self.cmd_active and self.first_trigger is None and self.last_trigger:
                 self.first_trigger = self.last_trigger
@@ -435,6 +442,9 @@ class PlantNode:
             out.master_pressure_bar if out else 0.0,
             out.slip[0] if out else 0.0,
             self._dut_demand,
+            float(self.cmd_state),
+            float(self.cmd_stage),
+            self.status_ttc_s,
         )
 
     def truth(self) -> dict[str, Any]:

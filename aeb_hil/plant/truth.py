@@ -50,6 +50,9 @@ TRUTH_KEYS = (
     "master_pressure_bar",
     "front_slip",
     "dut_brake_demand",  # the part of the brake demand (0..1) the DUT caused
+    "ecu_state",  # AebState of the DUT's latest valid AEB_BrakeRequest (0 before any)
+    "ecu_stage",  # AebStage of it
+    "ecu_ttc_s",  # AEB_Status.Ttc of the latest valid status while TtcValid, else NaN
 )
 
 

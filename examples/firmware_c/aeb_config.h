@@ -101,6 +101,10 @@
  * TrackerParams.use_within_s: one 50 ms radar cycle plus jitter); the slot stays "alive" for
  * the sensor's fault flag for the usual AEB_TIMEOUT_CYCLES. */
 #define AEB_OBJECT_USE_WITHIN_US 70000
+/* Start-up (emulator EcuNodeParams.startup_s): until the first input frame is stored, for at
+ * most this long after the first tick, missing inputs are no fault: the missing-input bits are
+ * masked and FAULT shows as STANDBY. */
+#define AEB_STARTUP_US 300000
 
 /* FaultFlags bits: DBC comment of AEB_Status.FaultFlags ("Bit 0 speed, 1 IMU, 2 radar,
  * 3 GNSS, 4 V2X, 5 tyre, 6 E2E"); a comment, not a VAL_ table, hence spelled out here. */
@@ -108,5 +112,6 @@
 #define AEB_FAULT_IMU 0x02u
 #define AEB_FAULT_RADAR 0x04u
 #define AEB_FAULT_E2E 0x40u
+#define AEB_FAULT_MISSING_INPUT (AEB_FAULT_SPEED | AEB_FAULT_IMU | AEB_FAULT_RADAR)
 
 #endif /* AEB_CONFIG_H */

@@ -206,6 +206,7 @@ void aeb_node_on_frame(aeb_node_t *node, const aeb_frame_t *frame, int64_t now_u
         return;
     }
     slot->has = true;
+    node->inputs_seen = true;
     slot->rx_us = now_us;
     slot->flag = dec.flag;
     slot->value = dec.value;
@@ -316,11 +317,21 @@ size_t aeb_node_tick(aeb_node_t *node, int64_t now_us, aeb_frame_t out[AEB_NODE_
 {
     const int64_t period_us = aeb_node_tick_period_us();
     double dt_s = (double)(node->ticked ? now_us - node->last_tick_us : period_us) / 1e6;
+    if (!node->ticked) {
+        node->first_tick_us = now_us;
+    }
     node->ticked = true;
     node->last_tick_us = now_us;
 
     snapshot(node, now_us, &node->inputs);
     aeb_logic_step(&node->logic, &node->inputs, dt_s, &node->outputs);
+    if (!node->inputs_seen && now_us - node->first_tick_us < AEB_STARTUP_US) {
+        /* start-up, no input frame stored yet (the plant not started): no fault to report */
+        node->outputs.fault_flags &= (uint8_t)~AEB_FAULT_MISSING_INPUT;
+        if (node->outputs.aeb_state == VEHICLE_AEB_BRAKE_REQUEST_AEB_STATE_FAULT_CHOICE) {
+            node->outputs.aeb_state = VEHICLE_AEB_BRAKE_REQUEST_AEB_STATE_STANDBY_CHOICE;
+        }
+    }
 
     size_t n = 0;
     pack_brake_request(node, &node->outputs, &out[n++]);

@@ -54,6 +54,8 @@ typedef struct {
     int64_t last_e2e_error_us;
     bool ticked;
     int64_t last_tick_us;
+    int64_t first_tick_us;
+    bool inputs_seen; /* an input frame has been stored (the start-up is over) */
     uint8_t tx_counter_brake;
     uint8_t tx_counter_status;
     aeb_inputs_t inputs;   /* last snapshot (diagnostics) */

@@ -145,3 +145,19 @@ def test_recovers_when_good_frames_return(bench: Bench) -> None:
         if k % 10 == 0:
             tick(bench, t)
     assert bench.node.outputs.state is not AebState.FAULT
+
+
+def test_inputs_not_received_yet_are_no_fault_during_start_up(bench: Bench) -> None:
+    """Issue 15.5: every trace began with AebState=Fault, FaultFlags=31 (speed, IMU, radar,
+    GNSS, V2X) before the first inputs could arrive, and clean runs listed those flags."""
+    startup = bench.node.node_params.startup_s
+    t = 0.0
+    while t < startup - 1e-9:
+        sig = tick(bench, t)
+        assert sig["AebState"] == "Standby" and sig["BrakeRequestActive"] == 0
+        assert bench.node.outputs is not None and bench.node.outputs.fault_flags == 0
+        t = round(t + TICK_S, 6)
+    # still nothing after the start-up: now it is a fault, as before
+    sig = tick(bench, t)
+    assert sig["AebState"] == "Fault"
+    assert bench.node.outputs is not None and bench.node.outputs.fault_flags & FaultFlag.SPEED

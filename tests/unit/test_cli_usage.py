@@ -115,3 +115,17 @@ def test_report_never_overwrites_its_input(
     code, _, err = _main(capsys, "report", str(result), "-o", str(result))
     assert code == 1 and "is also an input" in err
     assert result.read_text() == before
+
+
+@pytest.mark.parametrize(
+    ("channel", "shown"),
+    [
+        ("ws://127.0.0.1:36263/z832Crhn3r_secret", "ws://127.0.0.1:36263/<token>"),
+        ("vcan0", "vcan0"),
+    ],
+)
+def test_the_result_names_the_bus_without_its_token(channel: str, shown: str) -> None:
+    """The verdict line, the JSON and the report showed the broker URL with its token."""
+    from aeb_hil.hil_runner.processes import _without_token
+
+    assert _without_token(channel) == shown

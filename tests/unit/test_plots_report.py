@@ -408,3 +408,79 @@ def test_cli_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
     assert embedded_pngs(out.read_text(encoding="utf-8"))
     assert main(["report", str(tmp_path / "missing.json"), "-o", str(out)]) == 1
     assert "missing.json: no such file" in capsys.readouterr().err
+
+
+def test_the_report_says_who_made_it_and_speaks_in_names(tmp_path: Path) -> None:
+    """Issue 15.5: the report had no date, version or commit, and showed raw keys and Python
+    lists (``ecu_fault_flags ['speed', ...]``, ``first_trigger 3``)."""
+    run = {
+        **synthetic_run(),
+        "first_trigger": 3,
+        "first_stage": 1,
+        "ecu_fault_flags": ["speed", "imu"],
+        "ecu_stages": ["level-a", "level-b"],
+        "dut": "builtin",
+        "bus": "in-process",
+        "tool_version": "0.1.0",
+        "git_commit": "abc1234",
+        "date_utc": "2026-12-17T16:00:00+00:00",
+    }
+    text = render_report([write_json(tmp_path / "run.json", run)])
+    assert "report made 20" in text and "aeb-hil" in text
+    for shown in (
+        "braking distance",  # AebTrigger 3
+        "level a",  # AebStage 1
+        "speed, imu",
+        "level a, level b",
+        "device under test",
+        "abc1234",
+        "2026-12-17T16:00:00+00:00",
+    ):
+        assert shown in text, shown
+    assert "[&#x27;" not in text and "['" not in text  # no Python list text
+    assert "NCAP score" not in text  # only NCAP grids have a score column
+
+
+def test_run_figure_shows_stages_ttc_and_the_target_when_the_series_has_them() -> None:
+    """Issue 15.5: no AEB stage/state, TTC or target was shown."""
+    record = synthetic_run(brake_at_m=34.0)
+    series = record["series"]
+    n = len(series["t_s"])
+    braking = [q > 0 for q in series["decel_request_mps2"]]
+    first = braking.index(True)
+    series["ecu_stage"] = [
+        0 if not b else (1 if i < first + 20 else 2) for i, b in enumerate(braking)
+    ]
+    series["ecu_state"] = [3 if b else 1 for b in braking]
+    series["ecu_ttc_s"] = [None if i > first + 5 else 2.0 for i in range(n)]
+    series["target_to_path_m"] = [30.0 - 10.0 * t for t in series["t_s"]]
+    fig = run_figure(record)
+    decel_ax = fig.axes[0]
+    labels = decel_ax.get_legend_handles_labels()[1]
+    assert "stage: level a" in labels and "stage: level b" in labels
+    twin = [ax for ax in fig.axes if ax.get_ylabel() == "time [s]"]
+    assert twin, "no TTC axis"
+    lines = {line.get_label() for line in twin[0].get_lines()}
+    assert {"DUT's TTC", "target to the ego's path [s]"} <= lines
+
+
+def test_the_stop_marker_follows_the_record_when_the_series_stops_between_samples() -> None:
+    record = synthetic_run(brake_at_m=34.0)
+    series = record["series"]
+    series["ego_speed_mps"] = [max(v, 0.06) for v in series["ego_speed_mps"]]  # never <= 0.05
+    labels = run_figure(record).axes[2].get_legend_handles_labels()[1]
+    assert any(text.startswith("stopped ") for text in labels)
+
+
+def test_grid_margins_keep_the_smallest_gap_of_the_avoided_runs() -> None:
+    from aeb_hil.hil_runner.plots import grid_margins
+
+    runs = [
+        {"ego_kph": 10, "target_kph": 10, "collision": False, "min_gap_m": 3.0},
+        {"ego_kph": 10, "target_kph": 10, "collision": False, "min_gap_m": 1.5},  # another seed
+        {"ego_kph": 10, "target_kph": 20, "collision": True, "min_gap_m": 0.0},
+        {"ego_kph": 20, "target_kph": 10, "error": "boom"},
+    ]
+    gaps = grid_margins(runs, [10.0, 20.0], [10.0, 20.0])
+    assert gaps[0, 0] == 1.5
+    assert np.isnan(gaps[0, 1]) and np.isnan(gaps[1, 0]) and np.isnan(gaps[1, 1])
