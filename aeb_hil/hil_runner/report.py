@@ -118,6 +118,8 @@ def _human(key: str, value: Any) -> str:
         return "; ".join(parts) if any(isinstance(i, Mapping) for i in value) else ", ".join(parts)
     if isinstance(value, Mapping):
         return ", ".join(f"{k} {fmt(v)}" for k, v in value.items())
+    if isinstance(value, float) and math.isfinite(value):
+        return f"{value:.2f}"  # a measured value: centimetres, hundredths of a second
     return fmt(value)
 
 
