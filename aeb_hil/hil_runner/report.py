@@ -94,6 +94,16 @@ EXTRA_LABELS: dict[str, str] = {
 }
 
 
+def _no_stop_text(record: Mapping[str, Any]) -> str:
+    entry = record.get("path_entry_speed_kph")
+    if isinstance(entry, int | float) and not isinstance(entry, bool):
+        gone = "" if record.get("collision") else " (no contact: the target had gone)"
+        return f"did not stop: entered the target's path at {entry:.1f} km/h{gone}"
+    if record.get("collision"):
+        return "did not stop: collision"
+    return "did not stop before the run ended"
+
+
 def _human(key: str, value: Any) -> str:
     """A record value as a person reads it: enum names, lists joined, nothing Pythonic."""
     from aeb_hil.dbc.enums import AebStage, AebTrigger
@@ -273,7 +283,12 @@ def run_section(path: Path, record: Mapping[str, Any], anchor: str) -> str:
         if key not in record:
             continue
         value = record[key]
-        cell = verdict_html(record) if key == "collision" else esc(fmt(value, spec))
+        if key == "collision":
+            cell = verdict_html(record)
+        elif key == "stop_distance_m" and value is None:
+            cell = esc(_no_stop_text(record))  # never a dash: say what happened instead
+        else:
+            cell = esc(fmt(value, spec))
         rows.append(f"<tr><th>{esc(label)}</th><td>{cell}</td></tr>")
     known = {k for k, _, _ in RUN_ROWS} | {"series"}
     for key in sorted(k for k in record if k not in known):  # extras, e.g. first_trigger

@@ -484,3 +484,9 @@ def test_grid_margins_keep_the_smallest_gap_of_the_avoided_runs() -> None:
     gaps = grid_margins(runs, [10.0, 20.0], [10.0, 20.0])
     assert gaps[0, 0] == 1.5
     assert np.isnan(gaps[0, 1]) and np.isnan(gaps[1, 0]) and np.isnan(gaps[1, 1])
+
+
+def test_a_run_that_did_not_stop_says_what_happened_not_a_dash(tmp_path: Path) -> None:
+    run = {**synthetic_run(), "stop_distance_m": None, "path_entry_speed_kph": 19.7}
+    text = render_report([write_json(tmp_path / "run.json", run)])
+    assert "entered the target&#x27;s path at 19.7 km/h" in text
