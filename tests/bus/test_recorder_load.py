@@ -88,11 +88,31 @@ def _stop_generator(proc: subprocess.Popen[str]) -> dict[str, object]:
     return dict(json.loads(out.strip().splitlines()[-1]))
 
 
+ATTEMPTS = 3  # runs at most, until the generator reaches the load (see the test)
+
+
 def test_recorder_keeps_every_frame_at_80_percent_load(
     broker: BrokerProcess, tmp_path: Path
 ) -> None:
+    """Every attempt is checked in full (nothing lost, in order, no counter gap, the ECU keeps
+    its period). Reaching 80 % is the precondition, a property of the machine at that moment,
+    not of the code: a CPU-starved 2-core machine gave 67-72 % in two CI runs (the generator
+    competes with the broker, the spinning plant, the ECU and the recorder), so the run is
+    repeated, up to ATTEMPTS times, until the load was really there; it fails if it never was."""
+    achieved: list[float] = []
+    for attempt in range(ATTEMPTS):
+        achieved.append(_attempt(broker, tmp_path / f"attempt{attempt}"))
+        if LOAD - 0.05 <= achieved[-1] <= LOAD + 0.01:
+            return
+    shown = ", ".join(f"{a:.1%}" for a in achieved)
+    pytest.fail(f"background load {shown} in {ATTEMPTS} attempts, never 80 % (75-81 %)")
+
+
+def _attempt(broker: BrokerProcess, tmp_path: Path) -> float:
+    """One realtime run under the background load, fully checked; the load achieved."""
     from aeb_hil.hil_runner.sim import run
 
+    tmp_path.mkdir()
     trace = tmp_path / "load.log"
     config = BusConfig({"interface": "remote", "channel": broker.url}, origin="arguments")
     with open_bus(config) as bus:
@@ -116,10 +136,6 @@ def test_recorder_keeps_every_frame_at_80_percent_load(
     # the generator's frames: all of them, the same frames, in send order
     assert len(background) == sent["sent"]
     assert frames_digest(background) == sent["digest"]
-    # the generator catches up when it falls behind; a CPU-starved one (this 2-core machine
-    # with other work on it) was measured at 78 %: below 75 % the test would not be at 80 %
-    achieved = float(sent["load"])  # type: ignore[arg-type]
-    assert LOAD - 0.05 <= achieved <= LOAD + 0.01, f"background load {achieved:.1%}, not 80 %"
 
     # the run's own frames: no alive-counter gap in any protected message
     stats = trace_stats(iter(frames), stats_codec(Codec().paths))
@@ -134,3 +150,4 @@ def test_recorder_keeps_every_frame_at_80_percent_load(
         f"AEB_BrakeRequest period p99 {stats.ecu.period_p99_s * 1000:.1f} ms >= the plant's "
         f"command timeout {timeout_s * 1000:.0f} ms"
     )
+    return float(sent["load"])  # type: ignore[arg-type]
