@@ -19,7 +19,6 @@ The output opens in asammdf, CANape and CANoe like a measurement of a real vehic
 from __future__ import annotations
 
 import json
-import math
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -127,5 +126,5 @@ def convert(
         "duration_s": round(max(end - (messages[0].timestamp or 0.0), 0.0), 6),
         "channels": channels,
         "truth_channels": len(truth_signals),
-        "time_origin_s": origin if math.isfinite(origin) else 0.0,
+        "time_origin_s": origin,
     }

@@ -537,6 +537,10 @@ def stats_json(stats: TraceStats) -> dict[str, Any]:
 
 
 # --- command line ----------------------------------------------------------------------------
+def _add_dbc_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    parser.add_argument("--dbc", type=Path, nargs="+", default=list(DEFAULT_DBCS), help=help_text)
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "trace", help="record, decode, convert and analyse bus traces (.log/.asc/.blf/.mf4)"
@@ -567,12 +571,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     dec.add_argument(
         "path", type=Path, metavar="PATH", help="trace file (.log, .asc, .blf or .mf4)"
     )
-    dec.add_argument(
-        "--dbc",
-        type=Path,
-        nargs="+",
-        default=list(DEFAULT_DBCS),
-        help="DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)",
+    _add_dbc_argument(
+        dec, "DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)"
     )
     dec.set_defaults(func=cmd_decode)
 
@@ -596,12 +596,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="add the ground truth of this hil run --json result (needs --decode and a trace "
         "on simulated time: lockstep or inprocess)",
     )
-    conv.add_argument(
-        "--dbc",
-        type=Path,
-        nargs="+",
-        default=list(DEFAULT_DBCS),
-        help="DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)",
+    _add_dbc_argument(
+        conv, "DBC files to decode with (default: the package's vehicle.dbc and hil.dbc)"
     )
     conv.set_defaults(func=cmd_convert)
 
@@ -615,12 +611,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "BrakeRequestActive goes 1 -> that request frame) and its input-to-output latency.",
     )
     st.add_argument("path", type=Path, metavar="PATH", help="trace file (.log, .asc, .blf or .mf4)")
-    st.add_argument(
-        "--dbc",
-        type=Path,
-        nargs="+",
-        default=list(DEFAULT_DBCS),
-        help="DBC files with the cycle times (default: the package's vehicle.dbc and hil.dbc)",
+    _add_dbc_argument(
+        st, "DBC files with the cycle times (default: the package's vehicle.dbc and hil.dbc)"
     )
     st.add_argument("--bitrate", type=int, default=BITRATE_BPS, help="bit/s (default %(default)s)")
     st.add_argument("--json", type=Path, default=None, metavar="OUT", help="write stats as JSON")

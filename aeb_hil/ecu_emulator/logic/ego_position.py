@@ -100,7 +100,8 @@ def step_ego_position(
         now_y = fix.y_m + speed_mps * age * sin_h
         return EgoPositionState(now_x, now_y, fix.x_m, fix.y_m), (now_x, now_y, speed_mps)
     since = state.since_fix_s + dt_s
-    if fix.x_m != state.fix_x_m or fix.y_m != state.fix_y_m:  # a new fix
+    new_fix = fix.x_m != state.fix_x_m or fix.y_m != state.fix_y_m
+    if new_fix:
         decel = decel_mps2 if decel_mps2 is not None and math.isfinite(decel_mps2) else 0.0
         doppler_now = max(fix.speed_mps - decel * age, 0.0)
         gain = 1.0 - math.exp(-since / params.offset_time_constant_s)
@@ -108,7 +109,7 @@ def step_ego_position(
     speed = speed_mps + offset
     x = state.x_m + speed * dt_s * cos_h
     y = state.y_m + speed * dt_s * sin_h
-    if fix.x_m != state.fix_x_m or fix.y_m != state.fix_y_m:
+    if new_fix:
         now_x = fix.x_m + speed * age * cos_h
         now_y = fix.y_m + speed * age * sin_h
         dx, dy = now_x - x, now_y - y
