@@ -147,7 +147,13 @@ KVM = os.environ.get("AEB_HIL_VM_ACCEL") == "kvm"
 def test_c_firmware_in_realtime_with_candump_beside_our_recorder(tmp_path: Path) -> None:
     """The C firmware brakes for the crossing target; a realtime trace of ours equals
     ``candump -L -r 8388608`` frame for frame; and under QEMU's software emulation the bench
-    cannot keep real time, which makes the run INVALID with the slowdown, not a verdict."""
+    cannot keep real time, which makes the run INVALID with the slowdown, not a verdict.
+
+    Whether the braking avoided the collision is asserted only where the bench keeps real time
+    (KVM). Under TCG the plant runs 3-4x slower than the firmware's wall clock (3.45x measured:
+    8.37 s simulated in 28.85 s), so the firmware sees every input several times rarer than its
+    contract promises: the outcome of such a run means nothing, which is why it is INVALID (on
+    a slower CI machine it once ended in a collision)."""
     _build_firmware()
     result, ours, theirs = tmp_path / "fw.json", tmp_path / "fw.log", tmp_path / "candump.log"
     with theirs.open("w") as sink:
@@ -182,9 +188,10 @@ def test_c_firmware_in_realtime_with_candump_beside_our_recorder(tmp_path: Path)
         candump.send_signal(signal.SIGINT)
         candump.wait(timeout=10)
     record = json.loads(result.read_text())
-    assert record["aeb_activated"] and not record["collision"], record
+    assert record["aeb_activated"], record  # it saw the target through the DBC and braked
     assert not record["dut_faults"], record["dut_faults"]
     if KVM:
+        assert not record["collision"], record
         assert proc.returncode == 0, proc.stderr
     else:  # TCG: Python steps the plant several times slower than real time
         assert proc.returncode == 3, proc.stdout + proc.stderr
