@@ -14,6 +14,7 @@ from typing import Any
 from aeb_hil.bus.errors import HilError
 from aeb_hil.bus.recorder import TRACE_SUFFIXES
 from aeb_hil.bus.rt import MODES as RT_MODES
+from aeb_hil.hil_runner import ncap
 from aeb_hil.hil_runner.scenario import (
     FIELDS,
     GNSS_MODES,
@@ -61,7 +62,18 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--system", choices=SYSTEMS, default="type-a", help="AEB logic of the built-in ECU"
     )
     p.add_argument(
-        "--field", choices=FIELDS, default="obstructed", help="open, or a building at the corner"
+        "--field",
+        choices=FIELDS,
+        default=None,
+        help="the paper's intersection: open, or a building at the corner (default obstructed)",
+    )
+    p.add_argument(
+        "--ncap",
+        choices=ncap.SIDES,
+        default=None,
+        metavar="SIDE",
+        help="Euro NCAP CCCscp as the protocol draws it, farside or nearside: its vehicles, "
+        "synchronisation and parked cars (instead of the paper's intersection)",
     )
     p.add_argument("--mu", type=float, default=0.85, metavar="MU", help="true road friction")
     p.add_argument(
@@ -186,7 +198,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "nuisance: targets that must not make the AEB brake; faults: fault injection",
     )
     s.add_argument("--system", nargs="+", choices=SYSTEMS, default=["radar"], help="AEB logics")
-    s.add_argument("--field", nargs="+", choices=FIELDS, default=["obstructed"], help="fields")
+    s.add_argument(
+        "--field",
+        nargs="+",
+        choices=FIELDS,
+        default=None,
+        help="the paper's fields (default obstructed; not for ncap-cccscp)",
+    )
+    s.add_argument(
+        "--side",
+        nargs="+",
+        choices=ncap.SIDES,
+        default=list(ncap.SIDES),
+        help="ncap-cccscp: impact sides (default both)",
+    )
     s.add_argument(
         "--mu", nargs="+", type=float, default=[0.85], metavar="MU", help="road frictions"
     )
@@ -323,10 +348,17 @@ def check_outputs(*paths: Path | None, inputs: tuple[Path, ...] = ()) -> None:
 
 
 def _scenario(args: argparse.Namespace) -> Scenario:
+    if args.ncap is not None and args.field is not None:
+        raise HilError(
+            "--field: the --ncap world has its own obstructions (the parked cars); "
+            "the paper's building is not part of it"
+        )
+    layout = {"layout": "ncap-cccscp", "impact_side": args.ncap} if args.ncap else {}
     try:
         return Scenario(
             system=args.system,
-            field=args.field,
+            field=args.field or ("open" if args.ncap else "obstructed"),
+            **layout,  # type: ignore[arg-type]
             mu=args.mu,
             mu_map=args.mu_map,
             ego_kph=args.ego_kph,
@@ -483,13 +515,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.mode != "inprocess" and args.jobs > 1:
         raise HilError("sweeps in lockstep/realtime run one at a time: use -j 1")
     mu_maps = args.mu_map if args.mu_map else [None]
+    if args.grid == "ncap-cccscp" and args.field is not None:
+        raise HilError(
+            "--field: the ncap-cccscp grid runs the protocol's own world (its parked cars); "
+            "choose its impact sides with --side"
+        )
     scenarios = grid_scenarios(
         args.grid,
         systems=args.system,
-        fields=args.field,
+        fields=args.field or ["obstructed"],
         mus=args.mu,
         mu_maps=mu_maps,
         base=Scenario(mode=args.mode, seed=args.seed),
+        sides=args.side,
     )
     started = time.monotonic()
     runs = sweep(scenarios, jobs=args.jobs, executor=args.executor, progress=not args.no_progress)

@@ -31,7 +31,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from aeb_hil.bus.errors import HilError
-from aeb_hil.hil_runner.sweep import GRIDS
+from aeb_hil.hil_runner.sweep import GRIDS, world_name
 from aeb_hil.hil_runner.verdict import STOP_SPEED_MPS
 from aeb_hil.units import GRAVITY_MPS2, KPH_PER_MPS
 
@@ -334,10 +334,11 @@ def plot_run(record: dict[str, Any], path: Path) -> None:
 
 # ---------------------------------------------------------------------------------------- sweeps
 def group_key(run: Mapping[str, Any]) -> GroupKey:
-    """(system, field, mu, mu_map); a missing map mu means the true mu (as the scenario does)."""
+    """(system, field or NCAP impact side, mu, mu_map); a missing map mu means the true mu (as
+    the scenario does)."""
     mu = run.get("mu")
     mu_map = run.get("mu_map")
-    return (run.get("system"), run.get("field"), mu, mu if mu_map is None else mu_map)
+    return (run.get("system"), world_name(run), mu, mu if mu_map is None else mu_map)
 
 
 def group_runs(runs: Iterable[Mapping[str, Any]]) -> dict[GroupKey, list[Mapping[str, Any]]]:
@@ -421,7 +422,8 @@ def group_title(key: GroupKey, runs: Sequence[Mapping[str, Any]], grid: Any) -> 
     ok = [r for r in runs if "error" not in r]
     avoided = sum(1 for r in ok if not r.get("collision"))
     # two lines, so that two panels side by side keep their whole titles
-    text = f"{system}, {fld} field, μ={_num(mu, 'g', '?')}{map_text}\n{avoided}/{len(runs)} avoided"
+    where = f"CCCscp {fld}" if fld in ("farside", "nearside") else f"{fld} field"
+    text = f"{system}, {where}, μ={_num(mu, 'g', '?')}{map_text}\n{avoided}/{len(runs)} avoided"
     if grid == "ncap-cccscp" and runs:
         text += f", score {100.0 * avoided / len(runs):.1f} %"
     return text

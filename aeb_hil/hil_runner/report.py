@@ -34,7 +34,7 @@ from aeb_hil.hil_runner.plots import (
     sweep_figures,
     verdict_text,
 )
-from aeb_hil.hil_runner.sweep import summarise
+from aeb_hil.hil_runner.sweep import summarise, world_name
 
 REPORT_DPI = 96
 RUN_REQUIRED = ("system", "field", "mu", "ego_kph", "target_kph")
@@ -401,7 +401,7 @@ def sweep_section(path: Path, data: Mapping[str, Any], anchor: str) -> str:
         rows = [
             [
                 (esc(r["system"]), False),
-                (esc(r["field"]), False),
+                (esc(world_name(r)), False),
                 (esc(fmt(r["mu"], "g")), True),
                 (esc(fmt(r["mu_map"], "g")), True),
                 (esc(fmt(r["ego_kph"], "g")), True),
@@ -435,7 +435,7 @@ def sweep_section(path: Path, data: Mapping[str, Any], anchor: str) -> str:
         rows = [
             [
                 (esc(r["system"]), False),
-                (esc(r["field"]), False),
+                (esc(world_name(r)), False),
                 (esc(fmt(r["mu"], "g")), True),
                 (esc(fmt(r["ego_kph"], "g")), True),
                 (esc(fmt(r["target_kph"], "g")), True),

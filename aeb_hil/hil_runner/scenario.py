@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from aeb_hil.dbc.enums import SYSTEM_NAMES
+from aeb_hil.hil_runner import ncap
 from aeb_hil.plant.config import GnssModeName, PlantConfig, Radar, Variant
 from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S, Field
 from aeb_hil.units import kph_to_mps
@@ -24,6 +25,23 @@ GNSS_MODES = tuple(GnssModeName)
 # the target's motion: a collision course, or a nuisance case that must never make the AEB brake
 VARIANTS = tuple(Variant)
 RADARS = tuple(Radar)
+# the world: the paper's intersection, Euro NCAP CCCscp per the protocol, or an OpenSCENARIO
+# file's world (hil run --scenario FILE.xosc: its PlantConfig world keys in Scenario.world)
+LAYOUTS = ("paper", "ncap-cccscp", "openscenario")
+WORLD_KEYS = frozenset(
+    {
+        "target_from",
+        "impact_fraction",
+        "lane_width_m",
+        "ego_length_m",
+        "ego_width_m",
+        "target_length_m",
+        "target_width_m",
+        "obstructions",
+        "target_steady_s",
+        "target_start_share",
+    }
+)
 MAX_LATENCY_MS = 1000.0
 MAX_DURATION_S = 600.0
 MAX_OFFSET_S = 10.0
@@ -65,6 +83,9 @@ class Scenario:
     gnss_outage_s: float | None = None  # GNSS (ego and V2V) silent from this time on
     radar_dropout: str | None = None  # this radar sends nothing
     label: str = ""  # free text carried into the result (e.g. the fault of a faults sweep)
+    layout: str = "paper"  # LAYOUTS
+    impact_side: str | None = None  # ncap-cccscp: farside or nearside
+    world: dict[str, Any] | None = None  # openscenario: the file's world (WORLD_KEYS)
 
     def __post_init__(self) -> None:
         _choice("system", self.system, SYSTEMS)
@@ -72,6 +93,7 @@ class Scenario:
         _choice("mode", self.mode, MODES)
         _choice("gnss_mode", self.gnss_mode, GNSS_MODES)
         _choice("variant", self.variant, VARIANTS)
+        self._check_layout()
         if self.radar_dropout is not None:
             _choice("radar_dropout", self.radar_dropout, RADARS)
         _in_range("latency_ms", self.latency_ms, 0.0, MAX_LATENCY_MS)
@@ -98,6 +120,24 @@ class Scenario:
             value = getattr(self, name, None)
             raise ValueError(f"{name}: {value!r} is out of range ({text})") from None
 
+    def _check_layout(self) -> None:
+        _choice("layout", self.layout, LAYOUTS)
+        if self.layout == "ncap-cccscp":
+            _choice("impact_side", str(self.impact_side), ncap.SIDES)
+        elif self.impact_side is not None:
+            raise ValueError(f"impact_side: only for the ncap-cccscp layout, not {self.layout}")
+        if (self.layout == "openscenario") != (self.world is not None):
+            raise ValueError("world: given exactly when the layout is openscenario")
+        if self.world is not None:
+            unknown = set(self.world) - WORLD_KEYS
+            if unknown:
+                raise ValueError(f"world: unknown keys {sorted(unknown)}")
+        if self.layout != "paper" and self.field != "open":
+            raise ValueError(
+                f"field: the {self.layout} layout brings its own obstructions; "
+                f"the paper's building (field {self.field}) is not part of it"
+            )
+
     @property
     def effective_mu_map(self) -> float:
         return self.mu if self.mu_map is None else self.mu_map
@@ -121,7 +161,19 @@ class Scenario:
             gnss_outage_s=self.gnss_outage_s,
             radar_dropout=self.radar_dropout,
             lead_time_s=self.lead_s,
+            **self.world_config(),
         )
+
+    def world_config(self) -> dict[str, Any]:
+        """The world of a non-paper layout, as PlantConfig keys (empty for the paper's)."""
+        if self.layout == "ncap-cccscp":
+            return ncap.cccscp_world(self.ego_kph, self.target_kph, str(self.impact_side))
+        if self.layout == "openscenario" and self.world is not None:
+            world = dict(self.world)
+            if "obstructions" in world:
+                world["obstructions"] = tuple(tuple(box) for box in world["obstructions"])
+            return world
+        return {}
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

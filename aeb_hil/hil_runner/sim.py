@@ -104,6 +104,12 @@ def result_record(
         record["variant"] = scenario.variant
     if scenario.label:
         record["label"] = scenario.label
+    if scenario.layout != "paper":  # the world it ran in (docs/dut-contract.md, result keys)
+        record["layout"] = scenario.layout
+        if scenario.impact_side is not None:
+            record["impact_side"] = scenario.impact_side
+        if scenario.world is not None:
+            record["world"] = scenario.world
     for key in RECORD_META_KEYS:
         if key in truth:
             record[key] = truth[key]

@@ -2,21 +2,24 @@
 
 Grids:
 - ``paper``: ego and target 5, 10, ..., 60 km/h (144 cells), the paper's Figures 5-6;
-- ``ncap-cccscp``: Euro NCAP 2026 car-to-car crossing, straight crossing path: ego and target
-  20-80 km/h in 10 km/h steps (49 cells), scored as the protocol scores it: a cell passes when
-  the impact speed is 0 (collision avoided).
+- ``ncap-cccscp``: Euro NCAP 2026 car-to-car crossing, straight crossing path, in the
+  protocol's own world (:mod:`aeb_hil.hil_runner.ncap`: its vehicles, synchronisation, the
+  row of parked cars up to 60 km/h): ego and target 20-80 km/h in 10 km/h steps (49 cells) for
+  farside and nearside, scored as the protocol scores it: a cell passes when the impact speed
+  is 0 (collision avoided).
 """
 
 from __future__ import annotations
 
 import itertools
 import sys
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from typing import Any
 
 from aeb_hil.bus.errors import HilError
+from aeb_hil.hil_runner import ncap
 from aeb_hil.hil_runner.scenario import Scenario
 
 GRIDS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
@@ -56,6 +59,7 @@ def grid_scenarios(
     mus: Sequence[float],
     mu_maps: Sequence[float | None] = (None,),
     base: Scenario | None = None,
+    sides: Sequence[str] = ncap.SIDES,
 ) -> list[Scenario]:
     """Every scenario of ``grid`` for each combination of system, field, mu and map mu.
 
@@ -90,6 +94,23 @@ def grid_scenarios(
         choices = ", ".join((*GRIDS, *SPECIAL_GRIDS))
         raise HilError(f"unknown grid {grid!r} (choose from {choices})")
     egos, targets = GRIDS[grid]
+    if grid == "ncap-cccscp":
+        return [
+            replace(
+                base,
+                system=system,
+                field="open",
+                layout="ncap-cccscp",
+                impact_side=side,
+                mu=mu,
+                mu_map=mu_map,
+                ego_kph=ego,
+                target_kph=target,
+            )
+            for system, side, mu, mu_map in itertools.product(systems, sides, mus, mu_maps)
+            for ego in egos
+            for target in targets
+        ]
     return [
         replace(
             base, system=system, field=fld, mu=mu, mu_map=mu_map, ego_kph=ego, target_kph=target
@@ -98,6 +119,12 @@ def grid_scenarios(
         for ego in egos
         for target in targets
     ]
+
+
+def world_name(run: Mapping[str, Any]) -> Any:
+    """What a run's world is called in tables and titles: the NCAP impact side, else the
+    paper's field."""
+    return run.get("impact_side") or run.get("field")
 
 
 def _run_one(scenario_dict: dict[str, Any]) -> dict[str, Any]:
@@ -210,7 +237,7 @@ def summarise(runs: Iterable[dict[str, Any]], grid: str) -> dict[str, Any]:
     """Per (system, field, mu, mu_map): cells, avoided, collisions, NCAP-style score."""
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for r in runs:
-        key = (r.get("system"), r.get("field"), r.get("mu"), r.get("mu_map"))
+        key = (r.get("system"), world_name(r), r.get("mu"), r.get("mu_map"))
         groups.setdefault(key, []).append(r)
     out = []
     for (system, fld, mu, mu_map), rs in groups.items():

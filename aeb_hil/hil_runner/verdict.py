@@ -1,10 +1,12 @@
 """Judge a run from the plant's ground truth (pure, numpy): the result JSON of one run.
 
 Definitions (docs/architecture.md, "Judging a run"):
-- collision: the two vehicle rectangles overlap at some instant;
+- collision: the ego's rectangle overlaps the target's, or one of the world's static boxes
+  (``obstructions``: parked cars), at some instant; collision_with: ``target`` or
+  ``obstruction N`` (the first touched), null without a collision;
 - impact_speed_kph: ego speed at the first overlap (0.0 when there was none: the Euro NCAP
   CCCscp pass criterion is an impact speed of 0);
-- min_gap_m: smallest distance between the two rectangles (0.0 on collision);
+- min_gap_m: smallest distance between the ego's and the target's rectangles (0.0 on contact);
 - aeb_activated: the brakes acted for the DUT: the master-cylinder pressure reached
   :data:`ACTIVATION_PRESSURE_BAR` at or after the first step where the DUT's brake demand was
   applied (a request flag that moved no brake is not an activation);
@@ -113,7 +115,21 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
         float(truth["target_width_m"]),
     )
     gap = rectangle_gap(ego, target)
-    hit = np.flatnonzero(gap <= 0.0)
+    contact = gap  # the ego's distance to anything it can hit
+    collision_with = "target"
+    # the same boxes as the plant's world: a parked car the ego touches is a collision too
+    for i, box in enumerate(truth.get("obstructions") or ()):
+        x, y, heading, length, width = (float(v) for v in box)
+        n = ego.shape[0]
+        corners = rectangle_corners(
+            np.full(n, x), np.full(n, y), np.full(n, heading), length, width
+        )
+        box_gap = rectangle_gap(ego, corners)
+        box_hit, first_hit = np.flatnonzero(box_gap <= 0.0), np.flatnonzero(contact <= 0.0)
+        if box_hit.size and (not first_hit.size or box_hit[0] < first_hit[0]):
+            collision_with = f"obstruction {i}"
+        contact = np.minimum(contact, box_gap)
+    hit = np.flatnonzero(contact <= 0.0)
     collision = hit.size > 0
     impact_speed_kph = mps_to_kph(float(ego_speed[hit[0]])) if collision else 0.0
 
@@ -145,10 +161,11 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
         peak_jerk = float(jerk.max())
     else:
         peak_jerk = 0.0
-    end = np.flatnonzero(gap <= 0.0)[0] + 1 if collision else t.size
+    end = hit[0] + 1 if collision else t.size
     peak_decel = float(max(0.0, -accel[:end].min())) if accel.size else 0.0
     return {
         "collision": bool(collision),
+        "collision_with": collision_with if collision else None,
         "impact_speed_kph": impact_speed_kph,
         "min_gap_m": float(gap.min()) if gap.size else math.nan,
         "aeb_activated": activated is not None,

@@ -15,7 +15,8 @@ from enum import StrEnum
 from typing import Any
 
 from aeb_hil.plant import vehicle
-from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S, Field, ScenarioParams
+from aeb_hil.plant.geometry import Pose
+from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S, LANE_WIDTH_M, Field, ScenarioParams, Side
 from aeb_hil.units import kph_to_mps
 
 RUN_ID_MAX = 0xFFFF  # HIL_Tick.RunId is 16 bits
@@ -72,6 +73,18 @@ class PlantConfig:
     radar_dropout: str | None = None  # this radar sends nothing
     run_id: int = 0  # HIL_Tick.RunId of this run (lockstep): answers must carry it
     lead_time_s: float = DEFAULT_LEAD_TIME_S  # time to the nominal impact at the start
+    # --- the world beyond the paper's intersection (aeb_hil.plant.world.ScenarioParams) ------
+    target_from: str = "right"  # the side of the ego the target arrives from
+    impact_fraction: float = 0.5  # contact point on the target's side, share of its length
+    lane_width_m: float = LANE_WIDTH_M
+    ego_length_m: float | None = None  # None: vehicle.length_m / width_m
+    ego_width_m: float | None = None
+    target_length_m: float | None = None  # None: the same size as the ego
+    target_width_m: float | None = None
+    # static boxes, global frame: (centre x, centre y, heading, length, width) in m, m, rad, m, m
+    obstructions: tuple[tuple[float, float, float, float, float], ...] = ()
+    target_steady_s: float | None = None  # the target's speed profile (world.target_profile)
+    target_start_share: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and 0.0 < self.mu <= MU_MAX):
@@ -79,6 +92,9 @@ class PlantConfig:
         if not (math.isfinite(self.mu_map) and 0.0 <= self.mu_map <= MU_MAX):
             raise ValueError(f"mu_map: {self.mu_map!r} outside [0, {MU_MAX:g}]")
         _choice("field", self.field, ("open", "obstructed"))
+        _choice("target_from", self.target_from, tuple(Side))
+        boxes = tuple(_box_tuple(i, box) for i, box in enumerate(self.obstructions))
+        object.__setattr__(self, "obstructions", boxes)
         _choice("variant", self.variant, tuple(Variant))
         _choice("gnss_mode", self.gnss_mode, tuple(GnssModeName))
         if self.radar_dropout is not None:
@@ -101,6 +117,11 @@ class PlantConfig:
             raise ValueError(
                 f"run_id: must be an integer in [0, {RUN_ID_MAX}], got {self.run_id!r}"
             )
+        if self.variant != Variant.COLLISION and self.target_steady_s is not None:
+            raise ValueError(
+                f"target_steady_s: the nuisance variant {self.variant!r} drives at constant "
+                "speed; a target speed profile is only for the collision course"
+            )
         self.world()  # speeds and geometry: validated by the world they make
 
     def world(self) -> ScenarioParams:
@@ -111,15 +132,23 @@ class PlantConfig:
             corner["building_corner_x_m"] = self.building_corner_x_m
         if self.building_corner_y_m is not None:
             corner["building_corner_y_m"] = self.building_corner_y_m
+        ego_length = vp.length_m if self.ego_length_m is None else self.ego_length_m
+        ego_width = vp.width_m if self.ego_width_m is None else self.ego_width_m
         return ScenarioParams(
             ego_speed_mps=self.ego_speed_mps,
             target_speed_mps=self.target_speed_mps,
             field=Field(self.field),
             lead_time_s=self.lead_time_s,
-            ego_length_m=vp.length_m,
-            ego_width_m=vp.width_m,
-            target_length_m=vp.length_m,
-            target_width_m=vp.width_m,
+            ego_length_m=ego_length,
+            ego_width_m=ego_width,
+            target_length_m=ego_length if self.target_length_m is None else self.target_length_m,
+            target_width_m=ego_width if self.target_width_m is None else self.target_width_m,
+            target_from=Side(self.target_from),
+            impact_fraction=self.impact_fraction,
+            lane_width_m=self.lane_width_m,
+            obstructions=tuple(Pose(*box) for box in self.obstructions),
+            target_steady_s=self.target_steady_s,
+            target_start_share=self.target_start_share,
             **corner,
         )
 
@@ -152,6 +181,20 @@ class PlantConfig:
         if not isinstance(data, dict):
             raise ValueError("plant config: a JSON object is required")
         return cls.from_dict(data, v2x_key)
+
+
+def _box_tuple(index: int, box: object) -> tuple[float, float, float, float, float]:
+    """One obstruction as (x, y, heading, length, width); JSON gives it as a list."""
+    try:
+        values = tuple(float(v) for v in box)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 5:
+        raise ValueError(
+            f"obstructions[{index}]: must be [x_m, y_m, heading_rad, length_m, width_m], "
+            f"got {box!r}"
+        )
+    return values  # type: ignore[return-value]
 
 
 def _choice(name: str, value: object, allowed: tuple[str, ...]) -> None:

@@ -129,7 +129,7 @@ class PlantNode:
             nominal, config.variant, config.offset_s, config.target_speed_mps, self.scenario
         )
         self.target = target.initial_state(
-            self.target_start, config.variant, config.target_speed_mps
+            self.target_start, config.variant, config.target_speed_mps, self.scenario
         )
         th = self.scenario.crossing_angle_rad
         self._edge_offset_m = 0.5 * self.scenario.target_width_m / math.sin(th)
@@ -459,6 +459,12 @@ class PlantNode:
             "ego_width_m": self.ego_start.width_m,
             "target_length_m": self.target_start.length_m,
             "target_width_m": self.target_start.width_m,
+            # the static world: what the verdict's contact test and the world plot draw
+            "target_from": str(self.scenario.target_from),
+            "lane_width_m": self.scenario.lane_width_m,
+            "crossing_angle_rad": self.scenario.crossing_angle_rad,
+            "obstacles": [[list(v) for v in poly] for poly in self.world.obstacles],
+            "obstructions": [list(box) for box in self.config.obstructions],
             "end_reason": self.end_reason or "aborted",
             "first_trigger": self.first_trigger,
             "first_stage": self.first_stage,
