@@ -272,6 +272,9 @@ def series(truth: dict[str, Any], step_s: float = SERIES_STEP_S) -> dict[str, li
         y = np.asarray(truth["target_y_m"])[::stride]
         heading = np.asarray(truth["target_heading_rad"])[::stride]
         out["target_to_path_m"] = (-y * np.sin(heading)).round(5).tolist()
+    for key in ("ego_x_m", "target_x_m", "target_y_m", "target_heading_rad"):  # the plan view
+        if key in truth:
+            out[key] = np.asarray(truth[key])[::stride].round(4).tolist()
     return out
 
 

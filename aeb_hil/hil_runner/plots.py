@@ -48,7 +48,17 @@ SERIES_KEYS = (
     "brake_pedal_cmd",
 )
 # drawn when present (results written before they existed lack them)
-OPTIONAL_SERIES_KEYS = ("ecu_state", "ecu_stage", "ecu_ttc_s", "target_to_path_m")
+OPTIONAL_SERIES_KEYS = (
+    "ecu_state",
+    "ecu_stage",
+    "ecu_ttc_s",
+    "target_to_path_m",
+    "ego_x_m",
+    "target_x_m",
+    "target_y_m",
+    "target_heading_rad",
+)
+PLAN_KEYS = ("ego_x_m", "target_x_m", "target_y_m", "target_heading_rad")
 
 # cell categories of a grid map, in colour-map order
 AVOIDED, COLLISION, NO_RESULT = 0, 1, 2
@@ -91,8 +101,10 @@ def scenario_text(record: Mapping[str, Any]) -> str:
     mu = record.get("mu")
     mu_map = record.get("mu_map")
     map_text = "" if mu_map is None or mu_map == mu else f" (map {_num(mu_map, 'g')})"
+    side = record.get("impact_side")
+    where = f"CCCscp {side}" if side else f"{record.get('field', '?')} field"
     return (
-        f"{record.get('system', '?')}, {record.get('field', '?')} field, "
+        f"{record.get('system', '?')}, {where}, "
         f"μ={_num(mu, 'g', '?')}{map_text}, ego {_num(record.get('ego_kph'), 'g', '?')} km/h, "
         f"target {_num(record.get('target_kph'), 'g', '?')} km/h"
     )
@@ -145,11 +157,15 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
     t, dist = s["t_s"], s["ego_front_to_conflict_m"]
     collision = bool(record.get("collision"))
 
-    fig = Figure(figsize=(13.0, 7.2), layout="constrained")
-    grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.0), height_ratios=(1.6, 1.0))
+    plan = all(k in s for k in PLAN_KEYS) and "ego_length_m" in record
+    fig = Figure(figsize=(18.0 if plan else 13.0, 7.2), layout="constrained")
+    ratios = (1.0, 1.0, 0.9) if plan else (1.0, 1.0)
+    grid = fig.add_gridspec(2, len(ratios), width_ratios=ratios, height_ratios=(1.6, 1.0))
     ax_decel = fig.add_subplot(grid[0, 0])
     ax_pedal = fig.add_subplot(grid[1, 0], sharex=ax_decel)
     ax_speed = fig.add_subplot(grid[:, 1])
+    if plan:
+        _plan_panel(fig.add_subplot(grid[:, 2]), s, record)
 
     # where braking started: the record's distance (ego front to conflict point at the first
     # brake request), located on the series as the first sample at or past that distance
@@ -170,7 +186,7 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
         if i is not None:
             for ax in (ax_decel, ax_pedal):
                 ax.axvline(t[i], color=color, lw=0.8, ls=":")
-    for ax in (ax_decel, ax_pedal, ax_speed):
+    for ax in fig.axes:
         ax.grid(True, alpha=0.3)
     ax_decel.legend(loc="upper left", fontsize=8, framealpha=0.9)
     ax_speed.legend(loc="best", fontsize=8, framealpha=0.9)
@@ -183,6 +199,69 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
         fontweight="bold",
     )
     return fig
+
+
+def _box(
+    ax: Axes, x: float, y: float, heading: float, size: tuple[float, float], **kw: Any
+) -> None:
+    """A vehicle rectangle (centre, heading, (length, width)) as a closed outline."""
+    c, si = math.cos(heading), math.sin(heading)
+    hl, hw = 0.5 * size[0], 0.5 * size[1]
+    local = ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw), (hl, hw))
+    xs = [x + a * c - b * si for a, b in local]
+    ys = [y + a * si + b * c for a, b in local]
+    ax.fill(xs, ys, **kw)
+
+
+def _plan_panel(ax: Axes, s: Mapping[str, np.ndarray], record: Mapping[str, Any]) -> None:
+    """(d) the world from above: lanes, the obstructions the radars look past (the same
+    polygons as the plant's occlusion), both vehicles' paths, start and end boxes."""
+    lane = float(record.get("lane_width_m") or 3.5)
+    ego_size = (float(record["ego_length_m"]), float(record["ego_width_m"]))
+    target_size = (
+        float(record.get("target_length_m") or ego_size[0]),
+        float(record.get("target_width_m") or ego_size[1]),
+    )
+    ex, tx, ty, th = s["ego_x_m"], s["target_x_m"], s["target_y_m"], s["target_heading_rad"]
+    x_lo = float(min(ex[0], tx.min())) - 5.0
+    x_hi = max(float(max(ex[-1], tx.max())) + 5.0, 10.0)
+    y_lo = float(min(ty.min(), -lane)) - 5.0
+    y_hi = float(max(ty.max(), 2.0 * lane)) + 5.0
+    far = 10.0 * max(x_hi - x_lo, y_hi - y_lo)
+    ax.fill_between([x_lo - far, x_hi + far], -0.5 * lane, 1.5 * lane, color="0.92", lw=0)
+    heading = float(th[0])
+    c, si = math.cos(heading), math.sin(heading)
+    band = [(-0.5 * lane, -far), (0.5 * lane, -far), (0.5 * lane, far), (-0.5 * lane, far)]
+    ax.fill(
+        [a * -si + b * c for a, b in band], [a * c + b * si for a, b in band], color="0.92", lw=0
+    )
+    ax.axhline(0.0, color="0.6", lw=0.6, ls="--")
+    ax.plot([-far * c, far * c], [-far * si, far * si], color="0.6", lw=0.6, ls="--")
+    for k, poly in enumerate(record.get("obstacles") or ()):
+        xs, ys = zip(*poly, strict=True)
+        ax.fill(xs, ys, color="0.45", alpha=0.85, lw=0, label="obstruction" if k == 0 else None)
+    ax.plot(ex, np.zeros_like(ex), color="C0", lw=1.0)
+    ax.plot(tx, ty, color="C3", lw=1.0)
+    _box(ax, float(ex[0]), 0.0, 0.0, ego_size, fill=False, ec="C0", lw=1.0, ls=":")
+    _box(ax, float(tx[0]), float(ty[0]), heading, target_size, fill=False, ec="C3", lw=1.0, ls=":")
+    _box(ax, float(ex[-1]), 0.0, 0.0, ego_size, color="C0", alpha=0.8, label="ego (end)")
+    _box(
+        ax,
+        float(tx[-1]),
+        float(ty[-1]),
+        float(th[-1]),
+        target_size,
+        color="C3",
+        alpha=0.8,
+        label="target (end)",
+    )
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(y_lo, y_hi)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m] (ego road)")
+    ax.set_ylabel("y [m]")
+    ax.set_title("(d) plan view: start (dotted) and end", fontsize=10)
+    ax.legend(loc="best", fontsize=8, framealpha=0.9)
 
 
 def _decel_panel(ax: Axes, s: Mapping[str, np.ndarray], mu: Any) -> None:

@@ -38,6 +38,14 @@ RECORD_META_KEYS = (
     "ecu_fault_flags",
     "ecu_states",
     "ecu_stages",
+    # the static world, as the plant built it (the run plot's plan view)
+    "ego_length_m",
+    "ego_width_m",
+    "target_length_m",
+    "target_width_m",
+    "lane_width_m",
+    "target_from",
+    "obstacles",
 )
 
 

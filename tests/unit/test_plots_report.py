@@ -490,3 +490,31 @@ def test_a_run_that_did_not_stop_says_what_happened_not_a_dash(tmp_path: Path) -
     run = {**synthetic_run(), "stop_distance_m": None, "path_entry_speed_kph": 19.7}
     text = render_report([write_json(tmp_path / "run.json", run)])
     assert "entered the target&#x27;s path at 19.7 km/h" in text
+
+
+def test_run_figure_draws_the_plant_world_from_above_when_the_record_has_it() -> None:
+    """Issue 16: the plots use the same boxes as the plant (here two parked cars)."""
+    from aeb_hil.hil_runner.commands import series
+    from aeb_hil.hil_runner.scenario import Scenario
+    from aeb_hil.hil_runner.sim import run as run_scenario
+
+    result = run_scenario(
+        Scenario(
+            system="radar",
+            layout="ncap-cccscp",
+            impact_side="farside",
+            field="open",
+            ego_kph=30,
+            target_kph=30,
+        )
+    )
+    record = {**result.record, "series": series(result.truth)}
+    assert len(record["obstacles"]) == 3  # the parked cars of the row
+    fig = run_figure(record)
+    plan = [ax for ax in fig.axes if ax.get_title().startswith("(d) plan view")]
+    assert plan, "no plan view"
+    outlines = {tuple(np.round(p.get_xy()[:4], 6).ravel()) for p in plan[0].patches}
+    for poly in record["obstacles"]:
+        assert tuple(np.round(np.asarray(poly, dtype=float), 6).ravel()) in outlines
+    without = {k: v for k, v in record.items() if k != "ego_length_m"}
+    assert not any(ax.get_title().startswith("(d)") for ax in run_figure(without).axes)
