@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
 import re
 import time
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +30,7 @@ from aeb_hil.hil_runner.scenario import (
 from aeb_hil.hil_runner.sweep import (
     EXECUTORS,
     GRIDS,
+    SCENARIO_GRID_PREFIX,
     SPECIAL_GRIDS,
     grid_scenarios,
     summarise,
@@ -65,7 +69,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--field",
         choices=FIELDS,
         default=None,
-        help="the paper's intersection: open, or a building at the corner (default obstructed)",
+        help="the paper's intersection: open, or a building at the corner (default: obstructed)",
     )
     p.add_argument(
         "--ncap",
@@ -83,9 +87,30 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="MU",
         help="friction the active map reports (default: --mu)",
     )
-    p.add_argument("--ego-kph", type=float, default=60.0, metavar="KPH", help="ego speed, km/h")
     p.add_argument(
-        "--target-kph", type=float, default=60.0, metavar="KPH", help="target speed, km/h"
+        "--ego-kph", type=float, default=None, metavar="KPH", help="ego speed, km/h (default: 60.0)"
+    )
+    p.add_argument(
+        "--target-kph",
+        type=float,
+        default=None,
+        metavar="KPH",
+        help="target speed, km/h (default: 60.0)",
+    )
+    p.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        metavar="FILE.xosc",
+        help="run an OpenSCENARIO 1.x crossing scenario (docs/openscenario.md) instead of the "
+        "paper's intersection; its speeds and start come from the file",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="--scenario: set one of the file's ParameterDeclarations (repeatable; default: none)",
     )
     p.add_argument(
         "--latency-ms", type=float, default=10.0, metavar="MS", help="5G link latency, ms"
@@ -118,10 +143,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--lead-s",
         type=float,
-        default=DEFAULT_LEAD_TIME_S,
+        default=None,
         metavar="S",
         help="time to the nominal impact at the start, at constant speeds (Euro NCAP's initial "
-        "TTC; default %(default)g s); a brake request in the first second makes the run INVALID",
+        "TTC); a brake request in the first second makes the run INVALID "
+        f"(default: {DEFAULT_LEAD_TIME_S:g})",
     )
     p.add_argument(
         "--kill",
@@ -191,11 +217,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
     s = sub.add_parser("sweep", help="many runs over a grid", description="Sweep a grid.")
     s.add_argument(
+        "--scenario",
+        type=Path,
+        default=None,
+        metavar="FILE.xosc",
+        help="sweep an OpenSCENARIO ParameterValueDistribution (or run one scenario file) "
+        "instead of a --grid (docs/openscenario.md)",
+    )
+    s.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="--scenario: set a parameter of every run (repeatable; default: none)",
+    )
+    s.add_argument(
         "--grid",
         choices=sorted((*GRIDS, *SPECIAL_GRIDS)),
-        default="paper",
-        help="paper: 12 x 12 ego/target speeds 5-60 km/h; ncap-cccscp: Euro NCAP crossing; "
-        "nuisance: targets that must not make the AEB brake; faults: fault injection",
+        default=None,
+        help="paper (the default): 12 x 12 ego/target speeds 5-60 km/h; ncap-cccscp: Euro NCAP "
+        "crossing; nuisance: targets that must not make the AEB brake; faults: fault injection",
     )
     s.add_argument("--system", nargs="+", choices=SYSTEMS, default=["radar"], help="AEB logics")
     s.add_argument(
@@ -203,7 +244,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         nargs="+",
         choices=FIELDS,
         default=None,
-        help="the paper's fields (default obstructed; not for ncap-cccscp)",
+        help="the paper's fields (default: obstructed; not for ncap-cccscp)",
     )
     s.add_argument(
         "--side",
@@ -364,8 +405,8 @@ def _scenario(args: argparse.Namespace) -> Scenario:
             **layout,  # type: ignore[arg-type]
             mu=args.mu,
             mu_map=args.mu_map,
-            ego_kph=args.ego_kph,
-            target_kph=args.target_kph,
+            ego_kph=60.0 if args.ego_kph is None else args.ego_kph,
+            target_kph=60.0 if args.target_kph is None else args.target_kph,
             latency_ms=args.latency_ms,
             loss=args.loss,
             seed=args.seed,
@@ -374,10 +415,51 @@ def _scenario(args: argparse.Namespace) -> Scenario:
             variant=args.variant,
             gnss_outage_s=args.gnss_outage_s,
             radar_dropout=args.radar_dropout,
-            lead_s=args.lead_s,
+            lead_s=DEFAULT_LEAD_TIME_S if args.lead_s is None else args.lead_s,
         )
     except ValueError as exc:
         raise HilError(cli_message(str(exc))) from None
+
+
+def parse_params(items: Sequence[str]) -> dict[str, str]:
+    """``--param NAME=VALUE`` options as a dict (the last of a repeated name wins)."""
+    out: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise HilError(f"--param: {item!r} is not NAME=VALUE")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def _openscenario_run(args: argparse.Namespace) -> tuple[Scenario, dict[str, Any]]:
+    """The run of ``--scenario FILE`` (one file, not a distribution) and its record entry."""
+    from aeb_hil.hil_runner.openscenario import load
+
+    given = [
+        opt
+        for opt, value in (
+            ("--ego-kph", args.ego_kph),
+            ("--target-kph", args.target_kph),
+            ("--lead-s", args.lead_s),
+            ("--field", args.field),
+            ("--ncap", args.ncap),
+        )
+        if value is not None
+    ]
+    if given:
+        raise HilError(
+            f"{given[0]}: --scenario takes the world, speeds and start from the file; "
+            "set its parameters with --param NAME=VALUE"
+        )
+    base = _scenario(args)
+    runs = load(args.scenario, parse_params(args.param), replace(base, field="open"))
+    if len(runs) != 1:
+        raise HilError(
+            f"{args.scenario}: a ParameterValueDistribution of {len(runs)} runs: use hil sweep "
+            "--scenario"
+        )
+    return runs[0].scenario, runs[0].record()
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -386,7 +468,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     _check_suffix(args.trace)
     check_outputs(args.json, args.plot, args.trace)
-    scenario = _scenario(args)
+    openscenario: dict[str, Any] | None = None
+    if args.scenario is not None:
+        scenario, openscenario = _openscenario_run(args)
+    elif args.param:
+        raise HilError("--param: only with --scenario FILE.xosc")
+    else:
+        scenario = _scenario(args)
     external = args.dut == "external"
     if args.dut_cmd and not external:
         raise HilError("--dut-cmd needs --dut external")
@@ -409,8 +497,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     record = dict(result.record)
     record["wall_s"] = round(wall_s, 3)
     record["dut"] = args.dut_cmd or ("external (started by hand)" if external else "builtin")
+    if openscenario is not None:
+        record["openscenario"] = openscenario
     record.update(provenance())
     print(format_verdict(record))
+    if openscenario is not None and openscenario["ignored"]:
+        print(f"  ignored from {args.scenario.name}: {'; '.join(openscenario['ignored'])}")
     if args.trace is not None:
         print(f"trace: {args.trace} ({result.trace_frames} frames)")
     if args.json is not None:
@@ -518,29 +610,33 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.mode != "inprocess" and args.jobs > 1:
         raise HilError("sweeps in lockstep/realtime run one at a time: use -j 1")
     mu_maps = args.mu_map if args.mu_map else [None]
-    if args.grid == "ncap-cccscp" and args.field is not None:
-        raise HilError(
-            "--field: the ncap-cccscp grid runs the protocol's own world (its parked cars); "
-            "choose its impact sides with --side"
+    if args.scenario is not None:
+        grid, scenarios = _scenario_sweep(args, mu_maps)
+    else:
+        if args.param:
+            raise HilError("--param: only with --scenario FILE.xosc")
+        grid = args.grid or "paper"
+        if grid == "ncap-cccscp" and args.field is not None:
+            raise HilError(
+                "--field: the ncap-cccscp grid runs the protocol's own world (its parked cars); "
+                "choose its impact sides with --side"
+            )
+        scenarios = grid_scenarios(
+            grid,
+            systems=args.system,
+            fields=args.field or ["obstructed"],
+            mus=args.mu,
+            mu_maps=mu_maps,
+            base=Scenario(mode=args.mode, seed=args.seed),
+            sides=args.side,
         )
-    scenarios = grid_scenarios(
-        args.grid,
-        systems=args.system,
-        fields=args.field or ["obstructed"],
-        mus=args.mu,
-        mu_maps=mu_maps,
-        base=Scenario(mode=args.mode, seed=args.seed),
-        sides=args.side,
-    )
     started = time.monotonic()
     runs = sweep(scenarios, jobs=args.jobs, executor=args.executor, progress=not args.no_progress)
     wall_s = time.monotonic() - started
-    summary = summarise(runs, args.grid)
+    summary = summarise(runs, grid)
     summary.update({"wall_s": round(wall_s, 2), "runs_per_s": round(len(runs) / wall_s, 2)})
     summary.update({"mode": args.mode, "seed": args.seed, **provenance()})
-    args.json.write_text(
-        json.dumps({"grid": args.grid, "runs": runs, "summary": summary}, indent=1)
-    )
+    args.json.write_text(json.dumps({"grid": grid, "runs": runs, "summary": summary}, indent=1))
     for g in summary["groups"]:
         score = f", score {100 * g['score']:.1f} %" if "score" in g else ""
         print(
@@ -555,13 +651,48 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from aeb_hil.hil_runner.plots import plot_sweep
 
-        plot_sweep({"grid": args.grid, "runs": runs}, args.plot)
+        plot_sweep({"grid": grid, "runs": runs}, args.plot)
         print(f"plot: {args.plot}")
     errors = sum(g["errors"] for g in summary["groups"])
     if errors:
         first = next(r["error"] for r in runs if "error" in r)
         raise HilError(f"{errors} runs failed; first: {first}")
     return 0
+
+
+def _scenario_sweep(
+    args: argparse.Namespace, mu_maps: Sequence[float | None]
+) -> tuple[str, list[Scenario]]:
+    """``hil sweep --scenario FILE``: every run of the file for every system, mu and map mu;
+    each run's label names the parameters that vary between its runs."""
+    from aeb_hil.hil_runner.openscenario import load
+
+    if args.grid is not None or args.field is not None:
+        option = "--grid" if args.grid is not None else "--field"
+        raise HilError(f"{option}: --scenario takes its runs and world from the file")
+    cells = load(args.scenario, parse_params(args.param))
+    varying = sorted(
+        {k for cell in cells for k, v in cell.parameters.items() if v != cells[0].parameters.get(k)}
+    )
+    scenarios = []
+    for system, mu, mu_map in itertools.product(args.system, args.mu, mu_maps):
+        for cell in cells:
+            label = " ".join(f"{k}={cell.parameters[k]}" for k in varying if k in cell.parameters)
+            try:
+                scenarios.append(
+                    replace(
+                        cell.scenario,
+                        system=system,
+                        mu=mu,
+                        mu_map=mu_map,
+                        mode=args.mode,
+                        seed=args.seed,
+                        label=label,
+                    )
+                )
+            except ValueError as exc:
+                raise HilError(f"{args.scenario}: {cli_message(str(exc))}") from None
+    return f"{SCENARIO_GRID_PREFIX}{args.scenario.name}", scenarios
 
 
 def cmd_report(args: argparse.Namespace) -> int:

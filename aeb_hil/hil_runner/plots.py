@@ -31,7 +31,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from aeb_hil.bus.errors import HilError
-from aeb_hil.hil_runner.sweep import GRIDS, world_name
+from aeb_hil.hil_runner.sweep import GRIDS, SCENARIO_GRID_PREFIX, scored, world_name
 from aeb_hil.hil_runner.verdict import STOP_SPEED_MPS
 from aeb_hil.units import GRAVITY_MPS2, KPH_PER_MPS
 
@@ -103,6 +103,9 @@ def scenario_text(record: Mapping[str, Any]) -> str:
     map_text = "" if mu_map is None or mu_map == mu else f" (map {_num(mu_map, 'g')})"
     side = record.get("impact_side")
     where = f"CCCscp {side}" if side else f"{record.get('field', '?')} field"
+    source = record.get("openscenario")
+    if isinstance(source, Mapping) and source.get("file"):
+        where = f"{Path(str(source['file'])).name}"
     return (
         f"{record.get('system', '?')}, {where}, "
         f"μ={_num(mu, 'g', '?')}{map_text}, ego {_num(record.get('ego_kph'), 'g', '?')} km/h, "
@@ -495,15 +498,23 @@ def grid_margins(
     return gaps
 
 
+def _grid_option(grid: Any) -> str:
+    """How the sweep was asked for: ``--grid paper`` or ``--scenario FILE``."""
+    if isinstance(grid, str) and grid.startswith(SCENARIO_GRID_PREFIX):
+        return f"--scenario {grid.removeprefix(SCENARIO_GRID_PREFIX)}"
+    return f"--grid {grid}"
+
+
 def group_title(key: GroupKey, runs: Sequence[Mapping[str, Any]], grid: Any) -> str:
     system, fld, mu, mu_map = key
     map_text = "" if mu_map == mu else f" (map {_num(mu_map, 'g')})"
     ok = [r for r in runs if "error" not in r]
     avoided = sum(1 for r in ok if not r.get("collision"))
     # two lines, so that two panels side by side keep their whole titles
-    where = f"CCCscp {fld}" if fld in ("farside", "nearside") else f"{fld} field"
+    where = f"CCCscp {fld}" if fld in ("farside", "nearside") else fld
+    where = f"{where} field" if fld in ("open", "obstructed") else where
     text = f"{system}, {where}, μ={_num(mu, 'g', '?')}{map_text}\n{avoided}/{len(runs)} avoided"
-    if grid == "ncap-cccscp" and runs:
+    if isinstance(grid, str) and scored(grid) and runs:
         text += f", score {100.0 * avoided / len(runs):.1f} %"
     return text
 
@@ -616,7 +627,7 @@ def sweep_figure(sweep: Mapping[str, Any]) -> Figure:
     fig = Figure(figsize=_figsize(len(groups)), layout="constrained")
     runs = sum(len(r) for _, r in groups)
     fig.suptitle(
-        f"hil sweep --grid {sweep.get('grid')}: {runs} runs in {len(groups)} group(s)",
+        f"hil sweep {_grid_option(sweep.get('grid'))}: {runs} runs in {len(groups)} group(s)",
         fontsize=13,
         fontweight="bold",
     )

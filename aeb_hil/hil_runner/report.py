@@ -376,7 +376,7 @@ def sweep_section(path: Path, data: Mapping[str, Any], anchor: str) -> str:
         *(["NCAP score [%]"] if scored else []),
     ]
     parts.append(table(headers, rows))
-    if grid == "ncap-cccscp":
+    if scored:
         parts.append(
             '<p class="note">NCAP score: share of cells with impact speed 0 '
             "(collision avoided), as the Euro NCAP CCCscp protocol scores a cell.</p>"

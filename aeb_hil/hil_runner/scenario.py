@@ -40,6 +40,7 @@ WORLD_KEYS = frozenset(
         "obstructions",
         "target_steady_s",
         "target_start_share",
+        "crossing_angle_rad",
     }
 )
 MAX_LATENCY_MS = 1000.0

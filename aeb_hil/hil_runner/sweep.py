@@ -122,9 +122,20 @@ def grid_scenarios(
 
 
 def world_name(run: Mapping[str, Any]) -> Any:
-    """What a run's world is called in tables and titles: the NCAP impact side, else the
-    paper's field."""
+    """What a run's world is called in tables and titles: the NCAP impact side, the side an
+    OpenSCENARIO file's target comes from, else the paper's field."""
+    world = run.get("world")
+    if isinstance(world, Mapping) and "target_from" in world:
+        return f"target from the {world['target_from']}"
     return run.get("impact_side") or run.get("field")
+
+
+SCENARIO_GRID_PREFIX = "openscenario:"  # hil sweep --scenario FILE: grid "openscenario:FILE"
+
+
+def scored(grid: str) -> bool:
+    """Grids scored as Euro NCAP scores them (a cell passes with impact speed 0)."""
+    return grid == "ncap-cccscp" or grid.startswith(SCENARIO_GRID_PREFIX)
 
 
 def _run_one(scenario_dict: dict[str, Any]) -> dict[str, Any]:
@@ -258,7 +269,7 @@ def summarise(runs: Iterable[dict[str, Any]], grid: str) -> dict[str, Any]:
             "failed": verdicts.count("FAIL"),
             "invalid": verdicts.count("INVALID"),
         }
-        if grid == "ncap-cccscp":
+        if scored(grid):
             entry["score"] = avoided / len(rs) if rs else 0.0
         out.append(entry)
     return {"groups": out}

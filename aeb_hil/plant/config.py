@@ -85,6 +85,7 @@ class PlantConfig:
     obstructions: tuple[tuple[float, float, float, float, float], ...] = ()
     target_steady_s: float | None = None  # the target's speed profile (world.target_profile)
     target_start_share: float = 1.0
+    crossing_angle_rad: float = 0.5 * math.pi  # the target's heading (from the right)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and 0.0 < self.mu <= MU_MAX):
@@ -149,6 +150,7 @@ class PlantConfig:
             obstructions=tuple(Pose(*box) for box in self.obstructions),
             target_steady_s=self.target_steady_s,
             target_start_share=self.target_start_share,
+            crossing_angle_rad=self.crossing_angle_rad,
             **corner,
         )
 
