@@ -33,8 +33,10 @@ from aeb_hil.hil_runner.sweep import (
     SCENARIO_GRID_PREFIX,
     SPECIAL_GRIDS,
     grid_scenarios,
+    scored,
     summarise,
     sweep,
+    world_name,
 )
 from aeb_hil.plant.world import DEFAULT_LEAD_TIME_S
 
@@ -645,6 +647,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"{g['passed']} PASS / {g['failed']} FAIL / {g['invalid']} INVALID"
             f"{', ' + str(g['errors']) + ' errors' if g['errors'] else ''}{score}"
         )
+    if scored(grid):
+        print(cell_tables(runs))
     print(
         f"{len(runs)} runs in {wall_s:.1f} s ({len(runs) / wall_s:.1f} runs/s); json: {args.json}"
     )
@@ -658,6 +662,34 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         first = next(r["error"] for r in runs if "error" in r)
         raise HilError(f"{errors} runs failed; first: {first}")
     return 0
+
+
+def cell_tables(runs: Sequence[dict[str, Any]]) -> str:
+    """Per group, the NCAP cells: a row per ego speed, a column per target speed; ``pass``
+    (impact speed 0), the impact speed in km/h, or ``err`` for a run that failed."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in runs:
+        groups.setdefault((r.get("system"), world_name(r), r.get("mu")), []).append(r)
+    lines = []
+    for (system, world, mu), rs in groups.items():
+        egos = sorted({float(r["ego_kph"]) for r in rs})
+        targets = sorted({float(r["target_kph"]) for r in rs})
+        cells: dict[tuple[float, float], str] = {}
+        for r in rs:
+            key = (float(r["ego_kph"]), float(r["target_kph"]))
+            if "error" in r:
+                text = "err"
+            elif r.get("collision"):
+                text = f"{float(r['impact_speed_kph']):.0f}"
+            else:
+                text = "pass"
+            cells[key] = text if key not in cells else f"{cells[key]}/{text}"
+        lines.append(f"{system}, {world}, mu={mu:g}: impact speed [km/h] per cell (pass: no impact)")
+        lines.append("  ego\\target " + " ".join(f"{t:>5g}" for t in targets))
+        for e in egos:
+            row = " ".join(f"{cells.get((e, t), '-'):>5}" for t in targets)
+            lines.append(f"  {e:>11g} {row}")
+    return "\n".join(lines)
 
 
 def _scenario_sweep(

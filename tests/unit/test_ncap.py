@@ -148,3 +148,20 @@ def test_verdict_counts_touching_a_parked_car_as_a_collision() -> None:
     assert verdict["min_gap_m"] > 40.0  # the target's gap, not the box's
     clear = judge(_straight_truth(ego_x, [[-25.0, 4.0, 0.0, 4.0, 1.8]]))
     assert not clear["collision"] and clear["collision_with"] is None
+
+
+def test_sweep_prints_the_cells_of_each_group() -> None:
+    from aeb_hil.hil_runner.commands import cell_tables
+
+    runs = [
+        {"system": "radar", "impact_side": "farside", "mu": 0.85, "ego_kph": 20.0,
+         "target_kph": 20.0, "collision": False},
+        {"system": "radar", "impact_side": "farside", "mu": 0.85, "ego_kph": 70.0,
+         "target_kph": 20.0, "collision": True, "impact_speed_kph": 69.6},
+        {"system": "radar", "impact_side": "farside", "mu": 0.85, "ego_kph": 70.0,
+         "target_kph": 30.0, "error": "boom"},
+    ]  # fmt: skip
+    text = cell_tables(runs).splitlines()
+    assert text[0] == "radar, farside, mu=0.85: impact speed [km/h] per cell (pass: no impact)"
+    assert text[2].split() == ["20", "pass", "-"]
+    assert text[3].split() == ["70", "70", "err"]
