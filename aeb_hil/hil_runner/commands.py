@@ -590,7 +590,7 @@ def format_verdict(r: dict[str, Any]) -> str:
     reason = r.get("verdict_reason") or ""
     lines = [
         f"{verdict}: {reason}",
-        f"  system={r['system']} field={r['field']} mu={r['mu']:g} mu_map={r['mu_map']:g} "
+        f"  system={r['system']} {_world_text(r)} mu={r['mu']:g} mu_map={r['mu_map']:g} "
         f"ego={r['ego_kph']:g} km/h target={r['target_kph']:g} km/h mode={r['mode']}"
         + (f" bus={r['bus']}" if r.get("bus") else ""),
         f"  {'collision' if r['collision'] else 'no collision'}, impact speed "
@@ -605,6 +605,16 @@ def format_verdict(r: dict[str, Any]) -> str:
     for text in r.get("invalid_reasons") or ():
         lines.append(f"  invalid: {text}")
     return "\n".join(lines)
+
+
+def _world_text(r: dict[str, Any]) -> str:
+    """``field=obstructed``, ``ncap=farside`` or ``scenario=CCCscp.xosc``."""
+    source = r.get("openscenario")
+    if isinstance(source, dict) and source.get("file"):
+        return f"scenario={Path(str(source['file'])).name}"
+    if r.get("impact_side"):
+        return f"ncap={r['impact_side']}"
+    return f"field={r['field']}"
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -684,7 +694,9 @@ def cell_tables(runs: Sequence[dict[str, Any]]) -> str:
             else:
                 text = "pass"
             cells[key] = text if key not in cells else f"{cells[key]}/{text}"
-        lines.append(f"{system}, {world}, mu={mu:g}: impact speed [km/h] per cell (pass: no impact)")
+        lines.append(
+            f"{system}, {world}, mu={mu:g}: impact speed [km/h] per cell (pass: no impact)"
+        )
         lines.append("  ego\\target " + " ".join(f"{t:>5g}" for t in targets))
         for e in egos:
             row = " ".join(f"{cells.get((e, t), '-'):>5}" for t in targets)
