@@ -53,6 +53,11 @@ PLANT_STATS = re.compile(
     r"(?P<misses>\d+) deadline misses"
 )
 PLANT_END = re.compile(r"plant: (?P<reason>\S+) after (?P<sim>[\d.]+) s simulated")
+ECU_SEND = re.compile(
+    r"tick deadline -> AEB_BrakeRequest sent ms: p50 (?P<p50>[\d.]+) p99 (?P<p99>[\d.]+) "
+    r"max (?P<max>[\d.]+), (?P<ticks>\d+) ticks"
+    r"(?: \(of it the wake-up: p50 (?P<wake50>[\d.]+) p99 (?P<wake99>[\d.]+)\))?"
+)
 NODE_STOP_TIMEOUT_S = 5.0
 RUN_TIMEOUT_S = 180.0
 
@@ -68,6 +73,11 @@ class RealtimeRun:
     plant_period_p99_ms: float | None
     plant_period_max_ms: float | None
     plant_misses_over_2ms: int | None
+    ecu_send_p50_ms: float | None  # the ECU's own: tick deadline -> AEB_BrakeRequest sent
+    ecu_send_p99_ms: float | None
+    ecu_send_max_ms: float | None
+    ecu_wake_p50_ms: float | None  # the wake-up's share of it (the ECU's pacer lateness)
+    ecu_wake_p99_ms: float | None
     end_reason: str | None
     simulated_s: float | None
     recorded: int
@@ -90,6 +100,11 @@ class RealtimeRun:
             "plant_period_p99_ms": self.plant_period_p99_ms,
             "plant_period_max_ms": self.plant_period_max_ms,
             "plant_misses_over_2ms": self.plant_misses_over_2ms,
+            "ecu_send_p50_ms": self.ecu_send_p50_ms,
+            "ecu_send_p99_ms": self.ecu_send_p99_ms,
+            "ecu_send_max_ms": self.ecu_send_max_ms,
+            "ecu_wake_p50_ms": self.ecu_wake_p50_ms,
+            "ecu_wake_p99_ms": self.ecu_wake_p99_ms,
             "recorded": self.recorded,
             "ecu_period_p99_ms": _ms(ecu.period_p99_s) if ecu else None,
             "ecu_on_time": ecu.within_tolerance if ecu else None,
@@ -245,14 +260,14 @@ def realtime_run(
                     recorder.close()
             recorded = recorder.count
         plant_out = plant_log.read_text(errors="replace")
+        ecu_out = ecu_log.read_text(errors="replace") if ecu_log.exists() else ""
         if errors:
-            errors.append(
-                "ECU log: " + " | ".join(ecu_log.read_text(errors="replace").splitlines()[-5:])
-            )
+            errors.append("ECU log: " + " | ".join(ecu_out.splitlines()[-5:]))
             errors.append("plant log: " + " | ".join(plant_out.splitlines()[-5:]))
     stats = trace_stats(read_trace(trace_path), stats_codec(_dbcs()))
     m = PLANT_STATS.search(plant_out)
     end = PLANT_END.search(plant_out)
+    sent = ECU_SEND.search(ecu_out)
     run = RealtimeRun(
         scenario=plant_scenario,
         wall_s=wall_s,
@@ -261,6 +276,11 @@ def realtime_run(
         plant_period_p99_ms=float(m["p99"]) if m else None,
         plant_period_max_ms=float(m["max"]) if m else None,
         plant_misses_over_2ms=int(m["misses"]) if m else None,
+        ecu_send_p50_ms=float(sent["p50"]) if sent else None,
+        ecu_send_p99_ms=float(sent["p99"]) if sent else None,
+        ecu_send_max_ms=float(sent["max"]) if sent else None,
+        ecu_wake_p50_ms=float(sent["wake50"]) if sent and sent["wake50"] else None,
+        ecu_wake_p99_ms=float(sent["wake99"]) if sent and sent["wake99"] else None,
         end_reason=end["reason"] if end else None,
         simulated_s=float(end["sim"]) if end else None,
         recorded=recorded,

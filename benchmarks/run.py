@@ -59,6 +59,7 @@ LOCKSTEP_STARTUP_TARGET_S = 0.3
 JITTER_P99_TARGET_MS = 0.5
 MISS_THRESHOLD_MS = 2.0  # the plant counts a step later than this as a deadline miss
 REACTION_P99_TARGET_MS = 2.0
+ECU_SEND_P99_TARGET_MS = 1.0  # issue 14: ECU tick -> brake request sent, p99
 PERIOD_TOLERANCE = 0.05
 PLANT_STEP_MS = 1.0
 BACKGROUND_LOAD = 0.8
@@ -357,6 +358,16 @@ def _realtime_summary(runs: Sequence[realtime.RealtimeRun]) -> dict[str, Any]:
             [e.period_p99_s * 1000 for e in ecus if e.period_p99_s is not None]
         ),
         "ecu_on_time": _median([e.within_tolerance for e in ecus]),
+        "ecu_send_p50_ms": _median([r.ecu_send_p50_ms for r in runs]),
+        "ecu_send_p99_ms": _median([r.ecu_send_p99_ms for r in runs]),
+        "ecu_send_p99_worst_ms": max(
+            (r.ecu_send_p99_ms for r in runs if r.ecu_send_p99_ms is not None), default=None
+        ),
+        "ecu_wake_p50_ms": _median([r.ecu_wake_p50_ms for r in runs]),
+        "ecu_wake_p99_ms": _median([r.ecu_wake_p99_ms for r in runs]),
+        "ecu_send_max_ms": max(
+            (r.ecu_send_max_ms for r in runs if r.ecu_send_max_ms is not None), default=None
+        ),
         "counter_gaps": sum(sum(m.counter_gaps for m in r.stats.messages) for r in runs),
         "errors": [e for r in runs for e in r.errors],
         "per_run": [r.summary() for r in runs],
@@ -617,6 +628,20 @@ def _rows_realtime(r: dict[str, Any], plan: Plan, title: str = "realtime") -> li
             "",
             "",
             n + "; median of runs",
+        ),
+        (
+            "  ECU tick deadline -> AEB_BrakeRequest sent p50 / p99 / max",
+            f"{_f(r.get('ecu_send_p50_ms'), '.3f')} / {_f(r.get('ecu_send_p99_ms'), '.3f')} / "
+            f"{_f(r.get('ecu_send_max_ms'), '.2f')} ms",
+            f"p99 <= {ECU_SEND_P99_TARGET_MS:g} ms",
+            _verdict(
+                None
+                if r.get("ecu_send_p99_ms") is None
+                else r["ecu_send_p99_ms"] <= ECU_SEND_P99_TARGET_MS
+            ),
+            f"{n}; the ECU's own clock; median p50, p99 (worst "
+            f"{_f(r.get('ecu_send_p99_worst_ms'), '.3f')}), max of max; of it the wake-up "
+            f"p50 {_f(r.get('ecu_wake_p50_ms'), '.3f')} / p99 {_f(r.get('ecu_wake_p99_ms'), '.3f')}",
         ),
         (
             "  ECU AEB_BrakeRequest period p99",

@@ -49,10 +49,46 @@ class _CallbackListener(can.Listener):
         self._callback(msg)
 
 
-def run_realtime(node: EcuNode, bus: can.BusABC, stop: threading.Event) -> int:
-    """Receive on a Notifier thread (store only) and tick on the monotonic clock."""
+def _percentiles_ms(samples_ns: Sequence[int]) -> tuple[float, float, float]:
+    """p50, p99 and max of ``samples_ns`` in ms (nearest rank)."""
+    ordered = sorted(samples_ns)
+
+    def pct(q: float) -> float:
+        return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))] / NS_PER_MS
+
+    return pct(0.5), pct(0.99), ordered[-1] / NS_PER_MS
+
+
+def send_latency_line(latencies_ns: Sequence[int], wake_late_ns: Sequence[int] = ()) -> str:
+    """``aeb-ecu: tick deadline -> AEB_BrakeRequest sent ms: p50 .. p99 .. max .., N ticks``:
+    how long after each tick's deadline its brake request was on the bus (the wake-up's
+    lateness, the logic and the send), printed at the end of a realtime run; with
+    ``wake_late_ns``, the wake-up's share."""
+    if not latencies_ns:
+        return "aeb-ecu: no ticks"
+    p50, p99, worst = _percentiles_ms(latencies_ns)
+    line = (
+        f"aeb-ecu: tick deadline -> AEB_BrakeRequest sent ms: p50 {p50:.3f} p99 {p99:.3f} "
+        f"max {worst:.3f}, {len(latencies_ns)} ticks"
+    )
+    if wake_late_ns:
+        w50, w99, _ = _percentiles_ms(wake_late_ns)
+        line += f" (of it the wake-up: p50 {w50:.3f} p99 {w99:.3f})"
+    return line
+
+
+def run_realtime(
+    node: EcuNode,
+    bus: can.BusABC,
+    stop: threading.Event,
+    latencies_ns: list[int] | None = None,
+    wake_late_ns: list[int] | None = None,
+) -> int:
+    """Receive on a Notifier thread (store only) and tick on the monotonic clock; each tick's
+    deadline -> sent time goes to ``latencies_ns``."""
     clock = MonotonicClock()
     lock = threading.Lock()
+    sent = latencies_ns if latencies_ns is not None else []
 
     def on_message(msg: can.Message) -> None:
         with lock:
@@ -60,17 +96,28 @@ def run_realtime(node: EcuNode, bus: can.BusABC, stop: threading.Event) -> int:
 
     notifier = can.Notifier(bus, [_CallbackListener(on_message)], timeout=NOTIFIER_POLL_S)
     pacer = Pacer(clock, node.tick_period_ns, late_bound_ns=LATE_BOUND_NS, skip_late=True)
+    brake_id = node.codec.frame_id("AEB_BrakeRequest")
+    request_sent_ns = [0]
+
+    def on_sent(msg: can.Message) -> None:
+        if msg.arbitration_id == brake_id:
+            request_sent_ns[0] = clock.now_ns()
+
+    node.on_sent = on_sent
     try:
         n = 0
         while not stop.is_set():
             n = pacer.wait(n)
             with lock:
                 node.tick(clock.now_ns())
+            sent.append(request_sent_ns[0] - pacer.deadline_ns(n))
             if notifier.exception is not None:
                 raise notifier.exception
             n += 1
     finally:
         notifier.stop()
+        if wake_late_ns is not None:
+            wake_late_ns.extend(pacer.lateness.samples_ns)
     return 0
 
 
@@ -123,9 +170,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             node.bus = bus
             if args.mode == "lockstep":
                 return run_lockstep(node, bus, stop)
-            with protected(args.rt, cpu=args.cpu) as protections:
-                print(f"aeb-ecu: {protections.text()}", file=sys.stderr, flush=True)
-                return run_realtime(node, bus, stop)
+            latencies: list[int] = []
+            wake: list[int] = []
+            try:
+                with protected(args.rt, cpu=args.cpu) as protections:
+                    print(f"aeb-ecu: {protections.text()}", file=sys.stderr, flush=True)
+                    return run_realtime(node, bus, stop, latencies, wake)
+            finally:
+                print(send_latency_line(latencies, wake), file=sys.stderr, flush=True)
     except USER_ERRORS as exc:
         return report_error(exc, args.debug)
 

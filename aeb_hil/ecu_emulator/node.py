@@ -15,6 +15,7 @@ realtime ticks on the monotonic clock.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -88,6 +89,7 @@ class EcuNode:
     ) -> None:
         """``freshness``: SecOC freshness across restarts, for a key that is configuration."""
         self.bus = bus
+        self.on_sent: Callable[[can.Message], None] | None = None  # after each frame is sent
         self.codec = codec
         self.params = params
         try:
@@ -213,16 +215,21 @@ class EcuNode:
         if self._starting:
             out = _starting_up(out)
         self.outputs = out
-        frames = [self._brake_request(out, now_s)]
+        # the brake request goes out first, before the other frames are even encoded
+        frames = [self._send(self._brake_request(out, now_s))]
         if self.ticks % self._every["AEB_Status"] == 0:
-            frames.append(self._status(out, now_s))
+            frames.append(self._send(self._status(out, now_s)))
         if self.ticks % self._every["AEB_FrictionEstimate"] == 0:
-            frames.append(self._friction_frame(now_s))
+            frames.append(self._send(self._friction_frame(now_s)))
         self.ticks += 1
-        if self.bus is not None:
-            for frame in frames:
-                self.bus.send(frame)
         return frames
+
+    def _send(self, frame: can.Message) -> can.Message:
+        if self.bus is not None:
+            self.bus.send(frame)
+            if self.on_sent is not None:
+                self.on_sent(frame)
+        return frame
 
     # --- encode (values clip to the DBC ranges in the codec) ----------------------------------
     def _brake_request(self, out: logic.EcuOutputs, now_s: float) -> can.Message:

@@ -77,3 +77,16 @@ def test_the_modes_are_the_clis_choices() -> None:
     with pytest.raises(SystemExit) as exc:
         main(["run", "--rt", "always"])
     assert exc.value.code == 2
+
+
+def test_ecu_send_latency_line_percentiles() -> None:
+    from aeb_hil.ecu_emulator.cli import send_latency_line
+
+    ms = 1_000_000
+    line = send_latency_line([ms // 10] * 98 + [2 * ms, 3 * ms])
+    assert line == (
+        "aeb-ecu: tick deadline -> AEB_BrakeRequest sent ms: p50 0.100 p99 2.000 max 3.000, "
+        "100 ticks"
+    )
+    assert send_latency_line([]) == "aeb-ecu: no ticks"
+    assert send_latency_line([ms], [ms // 2]).endswith("(of it the wake-up: p50 0.500 p99 0.500)")
