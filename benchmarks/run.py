@@ -641,7 +641,8 @@ def _rows_realtime(r: dict[str, Any], plan: Plan, title: str = "realtime") -> li
             ),
             f"{n}; the ECU's own clock; median p50, p99 (worst "
             f"{_f(r.get('ecu_send_p99_worst_ms'), '.3f')}), max of max; of it the wake-up "
-            f"p50 {_f(r.get('ecu_wake_p50_ms'), '.3f')} / p99 {_f(r.get('ecu_wake_p99_ms'), '.3f')}",
+            f"p50 {_f(r.get('ecu_wake_p50_ms'), '.3f')} / "
+            f"p99 {_f(r.get('ecu_wake_p99_ms'), '.3f')}",
         ),
         (
             "  ECU AEB_BrakeRequest period p99",
