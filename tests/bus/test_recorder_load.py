@@ -100,21 +100,26 @@ def test_recorder_keeps_every_frame_at_80_percent_load(
     competes with the broker, the spinning plant, the ECU and the recorder), so the run is
     repeated, up to ATTEMPTS times, until the load was really there; if it never was, the test
     is skipped with the loads it reached (every attempt's checks still had to pass)."""
-    achieved: list[float] = []
+    achieved: list[str] = []
     for attempt in range(ATTEMPTS):
-        achieved.append(_attempt(broker, tmp_path / f"attempt{attempt}"))
-        if LOAD - 0.05 <= achieved[-1] <= LOAD + 0.01:
+        load, late = _attempt(broker, tmp_path / f"attempt{attempt}")
+        achieved.append(f"{load:.1%}" + (f" ({late})" if late else ""))
+        if LOAD - 0.05 <= load <= LOAD + 0.01 and not late:
             return
-    shown = ", ".join(f"{a:.1%}" for a in achieved)
-    # Nothing was lost in any attempt (checked above), but the machine never made 80 %: the
-    # test cannot certify 80 % and says so in the skip reason (`pytest -ra` prints it) rather
-    # than pass. Seen in .ci/run on the 2-core development machine (67-72 %) while the test
-    # alone reaches it; open under issue 14 (performance).
-    pytest.skip(f"background load {shown} in {ATTEMPTS} attempts, never 80 % (75-81 %)")
+    # Nothing was lost in any attempt (checked above), but the machine never made 80 % while
+    # keeping real time: the test cannot certify it and says so in the skip reason (`pytest
+    # -ra` prints it) rather than pass. Seen in .ci/run on the 2-core development machine
+    # (67-72 %; once the plant itself fell behind real time and the ECU's requests with it)
+    # while the test alone reaches it; open under issue 14 (performance).
+    pytest.skip(
+        f"background load {', '.join(achieved)} in {ATTEMPTS} attempts, never 80 % (75-81 %) "
+        "with the bench in real time"
+    )
 
 
-def _attempt(broker: BrokerProcess, tmp_path: Path) -> float:
-    """One realtime run under the background load, fully checked; the load achieved."""
+def _attempt(broker: BrokerProcess, tmp_path: Path) -> tuple[float, str]:
+    """One realtime run under the background load, fully checked; the load achieved, and why
+    the bench could not keep real time ("" when it could: then the ECU's period is checked)."""
     from aeb_hil.hil_runner.sim import run
 
     tmp_path.mkdir()
@@ -147,6 +152,13 @@ def _attempt(broker: BrokerProcess, tmp_path: Path) -> float:
     gaps = {m.name: m.counter_gaps for m in stats.messages if m.counter_gaps}
     assert gaps == {}
     assert stats.ecu is not None and stats.ecu.requests > 100
+    load = float(sent["load"])  # type: ignore[arg-type]
+    # The plant measures its own lateness: a run it judged INVALID for not keeping real time had
+    # the whole machine stalled (the ECU with it), so its request period says nothing about the
+    # ECU; the attempt then does not count (as a missed load does not).
+    late = [r for r in result.record["invalid_reasons"] if "real time" in r or "overrun" in r]
+    if late:
+        return load, late[0].split(":")[0]
     cycle_s = Codec().cycle_time_s("AEB_BrakeRequest")
     assert cycle_s is not None
     timeout_s = PlantConfig().command_timeout_cycles * cycle_s
@@ -155,4 +167,4 @@ def _attempt(broker: BrokerProcess, tmp_path: Path) -> float:
         f"AEB_BrakeRequest period p99 {stats.ecu.period_p99_s * 1000:.1f} ms >= the plant's "
         f"command timeout {timeout_s * 1000:.0f} ms"
     )
-    return float(sent["load"])  # type: ignore[arg-type]
+    return load, ""

@@ -55,6 +55,21 @@ def test_inprocess_and_lockstep_compute_the_same_numbers(system: str) -> None:
     assert timing["stepping_s"] > 0 and timing["sim_per_stepping"] > 0
 
 
+@pytest.mark.parametrize(("system", "side"), [("radar", "farside"), ("type-a", "nearside")])
+def test_the_ncap_world_runs_the_same_in_both_modes(system: str, side: str) -> None:
+    """Issue 16: the plant process builds the same world of boxes from its JSON config (a
+    target from the left, other sizes, parked cars, the synchronised target)."""
+    scenario = Scenario(
+        system=system, layout="ncap-cccscp", impact_side=side, field="open", ego_kph=50,
+        target_kph=40,
+    )  # fmt: skip
+    inprocess = run(scenario).record
+    lockstep = run(Scenario(**{**scenario.to_dict(), "mode": "lockstep"})).record
+    _same_numbers(inprocess, lockstep)
+    assert lockstep["impact_side"] == side and len(lockstep["obstacles"]) == 3
+    assert lockstep["target_from"] == ("left" if side == "farside" else "right")
+
+
 def _hil(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "aeb_hil.hil_runner.cli", *args],

@@ -58,7 +58,7 @@ def test_grid_sizes_and_summary() -> None:
     paper = grid_scenarios("paper", systems=["radar"], fields=["open", "obstructed"], mus=[0.85])
     assert len(paper) == 288
     ncap = grid_scenarios("ncap-cccscp", systems=["type-a"], fields=["obstructed"], mus=[0.85])
-    assert len(ncap) == 49
+    assert len(ncap) == 2 * 49  # farside and nearside (issue 16)
     runs = [
         {"system": "radar", "field": "open", "mu": 0.85, "mu_map": 0.85, "collision": c}
         for c in (True, False, False)
