@@ -24,8 +24,10 @@ from typing import Any
 from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.scenario import Scenario
 from aeb_hil.hil_runner.xosc import (
+    BoxSize,
     Mover,
     ScenarioSpec,
+    StaticObject,
     XoscError,
     is_distribution,
     read_distribution,
@@ -59,13 +61,18 @@ class Run:
         }
 
 
-def _box_centre(mover_s_m: float, mover: Mover) -> tuple[float, float, float]:
-    """Global bounding-box centre and heading of ``mover`` at ``mover_s_m`` along its path."""
+def _centre(x_m: float, y_m: float, heading_rad: float, size: BoxSize) -> tuple[float, float]:
+    """Global bounding-box centre of an entity whose reference point is at (x, y, heading)."""
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    bx, by = size.center_x_m, size.center_y_m
+    return x_m + bx * c - by * s, y_m + bx * s + by * c
+
+
+def _box_centre(mover_s_m: float, mover: Mover) -> tuple[float, float]:
+    """Global bounding-box centre of ``mover`` at ``mover_s_m`` along its path."""
     o = mover.path_origin
     c, s = math.cos(o.heading_rad), math.sin(o.heading_rad)
-    rx, ry = o.x_m + mover_s_m * c, o.y_m + mover_s_m * s
-    bx, by = mover.size.center_x_m, mover.size.center_y_m
-    return rx + bx * c - by * s, ry + bx * s + by * c, o.heading_rad
+    return _centre(o.x_m + mover_s_m * c, o.y_m + mover_s_m * s, o.heading_rad, mover.size)
 
 
 def world_of(spec: ScenarioSpec, base: Scenario | None = None) -> Scenario:
@@ -103,12 +110,12 @@ def world_of(spec: ScenarioSpec, base: Scenario | None = None) -> Scenario:
         raise HilError(
             f"{where}: no SynchronizeAction: the bench needs the target synchronised with the ego"
         )
-    ego_sync_x, _ = local(*_box_centre(sync.master_sync_s_m, ego)[:2])
-    ego_start_x, _ = local(*_box_centre(ego.initial_s_m, ego)[:2])
+    ego_sync_x, _ = local(*_box_centre(sync.master_sync_s_m, ego))
+    ego_start_x, _ = local(*_box_centre(ego.initial_s_m, ego))
     # to the nanosecond: the file's TTC of 4 s must not become 3.9999999999999987 s
     lead_s = round((ego_sync_x - ego_start_x) / v_ego, 9)
     front_x = ego_sync_x + 0.5 * ego.size.length_m
-    tx, ty = local(*_box_centre(sync.entity_sync_s_m, target)[:2])
+    tx, ty = local(*_box_centre(sync.entity_sync_s_m, target))
     # where the ego's centre line (y = 0) meets the target's near side at the sync point
     side = "right" if theta > 0.0 else "left"
     c, s = math.cos(theta), math.sin(theta)
@@ -125,7 +132,7 @@ def world_of(spec: ScenarioSpec, base: Scenario | None = None) -> Scenario:
         )
     fraction = 0.5 - along / target.size.length_m
     v_target = sync.final_speed_mps
-    t_start = local(*_box_centre(target.initial_s_m, target)[:2])
+    t_start = local(*_box_centre(target.initial_s_m, target))
     travel = math.hypot(tx - t_start[0], ty - t_start[1])
     steady = sync.steady_state_s
     share = travel / (v_target * lead_s)
@@ -161,13 +168,10 @@ def world_of(spec: ScenarioSpec, base: Scenario | None = None) -> Scenario:
         raise HilError(f"{where}: the scenario does not fit the bench: {exc}") from None
 
 
-def _obstruction(obj: Any, local: Any, h_ego: float) -> list[float]:
+def _obstruction(obj: StaticObject, local: Any, h_ego: float) -> list[float]:
     """[x, y, heading, length, width] of a static object's box in the plant's frame."""
     p, size = obj.placement, obj.size
-    c, s = math.cos(p.heading_rad), math.sin(p.heading_rad)
-    bx = p.x_m + size.center_x_m * c - size.center_y_m * s
-    by = p.y_m + size.center_x_m * s + size.center_y_m * c
-    x, y = local(bx, by)
+    x, y = local(*_centre(p.x_m, p.y_m, p.heading_rad, size))
     return [x, y, wrap_angle(p.heading_rad - h_ego), size.length_m, size.width_m]
 
 

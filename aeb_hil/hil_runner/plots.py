@@ -33,6 +33,7 @@ from matplotlib.patches import Patch
 from aeb_hil.bus.errors import HilError
 from aeb_hil.hil_runner.sweep import GRIDS, SCENARIO_GRID_PREFIX, scored, world_name
 from aeb_hil.hil_runner.verdict import STOP_SPEED_MPS
+from aeb_hil.plant.geometry import Pose, rectangle_corners
 from aeb_hil.units import GRAVITY_MPS2, KPH_PER_MPS
 
 G_MPS2 = GRAVITY_MPS2  # friction-limited deceleration mu * g, as the models compute it
@@ -207,12 +208,8 @@ def run_figure(record: Mapping[str, Any]) -> Figure:
 def _box(
     ax: Axes, x: float, y: float, heading: float, size: tuple[float, float], **kw: Any
 ) -> None:
-    """A vehicle rectangle (centre, heading, (length, width)) as a closed outline."""
-    c, si = math.cos(heading), math.sin(heading)
-    hl, hw = 0.5 * size[0], 0.5 * size[1]
-    local = ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw), (hl, hw))
-    xs = [x + a * c - b * si for a, b in local]
-    ys = [y + a * si + b * c for a, b in local]
+    """A vehicle rectangle (centre, heading, (length, width)), drawn as the plant sees it."""
+    xs, ys = zip(*rectangle_corners(Pose(x, y, heading, *size)), strict=True)
     ax.fill(xs, ys, **kw)
 
 

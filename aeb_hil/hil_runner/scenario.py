@@ -170,10 +170,7 @@ class Scenario:
         if self.layout == "ncap-cccscp":
             return ncap.cccscp_world(self.ego_kph, self.target_kph, str(self.impact_side))
         if self.layout == "openscenario" and self.world is not None:
-            world = dict(self.world)
-            if "obstructions" in world:
-                world["obstructions"] = tuple(tuple(box) for box in world["obstructions"])
-            return world
+            return dict(self.world)  # PlantConfig takes the boxes as JSON lists
         return {}
 
     def to_dict(self) -> dict[str, Any]:
