@@ -65,10 +65,14 @@ def test_can_viewer_shows_the_default_bus(broker: BrokerProcess) -> None:
             sys.executable, [sys.executable, "-m", "can.viewer", "-i", "remote", "-c", broker.url]
         )
     screen = b""
+
+    def shown() -> bool:  # curses writes the row in pieces: the ID can come a read before the data
+        return b"0x123" in screen and b"01 02" in screen
+
     try:
         with can.Bus(interface="remote", channel=broker.url) as bus:
             deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and b"0x123" not in screen:
+            while time.monotonic() < deadline and not shown():
                 bus.send(can.Message(arbitration_id=ID, data=b"\x01\x02", is_extended_id=False))
                 ready, _, _ = select.select([fd], [], [], 0.2)
                 if ready:
@@ -76,7 +80,7 @@ def test_can_viewer_shows_the_default_bus(broker: BrokerProcess) -> None:
                         screen += os.read(fd, 65536)
                     except OSError:
                         break
-        assert b"0x123" in screen and b"01 02" in screen
+        assert shown(), screen[-400:]
     finally:
         os.write(fd, b"q")
         _, status = os.waitpid(pid, 0)
