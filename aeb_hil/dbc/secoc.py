@@ -22,7 +22,14 @@ last freshness the receiver accepted and the block of values the sender has rese
 0600 file under ``$XDG_STATE_HOME/aeb-hil/secoc`` (``~/.local/state``), updated atomically
 under a lock. A sender reserves :data:`FRESHNESS_BLOCK` values at a time and never reuses a
 reserved one, even after a crash; the receiver's window (:data:`DEFAULT_WINDOW`) spans a few
-blocks, so a new run's first message is accepted. A random key for each run needs no store.
+blocks, so a new run's first message is accepted. The receiver, too, writes ahead: before it
+accepts a value past what the store holds it stores that value + :data:`RX_RESERVE`, so the
+store is written once per ``RX_RESERVE`` values instead of once per message (a write is a lock,
+a read and an atomic rename: ~0.5-0.8 ms here, in the ECU's receive path), and what it holds is
+never below a value that was accepted, crash or not. The price: a receiver restarted while its
+sender keeps going refuses the sender's next values up to the stored bound (at most
+``RX_RESERVE``: ~1.6 s of the bench's V2X) as not newer. A random key for each run needs no
+store.
 
 **Keys are configuration, by file reference:** ``$AEB_HIL_V2X_KEY_FILE`` or ``--v2x-key-file``
 names a hex key file that only its owner may read (mode 0600, checked); ``$AEB_HIL_V2X_KEY``
@@ -55,6 +62,10 @@ STORE_ENV = "AEB_HIL_SECOC_STATE"  # where the freshness store lives (the runner
 FRESHNESS_BITS = 24
 MAC_BITS = 32
 FRESHNESS_BLOCK = 1 << 20  # values a sender reserves at a time
+#: how far past an accepted freshness a receiver's store is written ahead: one write per this
+#: many values (not one per message); after a restart at most this many of a sender's values
+#: that were never accepted are refused
+RX_RESERVE = 32
 DEFAULT_WINDOW = 1 << 22  # how far ahead of the last accepted value a freshness may lie
 MIN_KEY_BYTES = 16
 #: AuthTarget -> its authenticator message
@@ -242,6 +253,9 @@ class SecOcReceiver:
         self.window = window
         self.store = store
         self.last: dict[int, int] = store.accepted() if store is not None else {}
+        #: per target, what the store holds: at least every value accepted (written ahead)
+        self._stored: dict[int, int] = dict(self.last)
+        self.store_writes = 0
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
 
@@ -285,7 +299,10 @@ class SecOcReceiver:
             return AuthStatus.BAD_MAC
         if candidate - last > self.window:
             return AuthStatus.TOO_NEW
+        if self.store is not None and candidate > self._stored.get(int(target), 0):
+            ahead = min(candidate + RX_RESERVE, _FV_MAX)
+            self.store.accept(int(target), ahead)  # stored before the value counts as accepted
+            self._stored[int(target)] = ahead
+            self.store_writes += 1
         self.last[int(target)] = candidate
-        if self.store is not None:
-            self.store.accept(int(target), candidate)
         return AuthStatus.OK

@@ -12,6 +12,7 @@ from aeb_hil.dbc.secoc import (
     FRESHNESS_BITS,
     KEY_ENV,
     KEY_FILE_ENV,
+    RX_RESERVE,
     AuthStatus,
     AuthTarget,
     FreshnessStore,
@@ -209,3 +210,64 @@ def test_the_store_file_is_private_and_names_no_key(tmp_path: Path) -> None:
     assert store.reserve() == start + (1 << 20)
     assert store.path.stat().st_mode & 0o777 == 0o600
     assert KEY.hex() not in store.path.read_text() and KEY.hex() not in store.path.name
+
+
+def _verify(rx: SecOcReceiver, auth: dict[str, int], payload: bytes = PAYLOAD) -> AuthStatus:
+    return rx.verify(AuthTarget.REMOTE_VEHICLE, payload, auth["Freshness"], auth["Mac"])
+
+
+def test_the_receiver_writes_its_store_once_per_reserve_not_per_message(tmp_path: Path) -> None:
+    """Issue 14: one store write (lock, read, rename: ~0.5-0.8 ms) per accepted message sat in
+    the ECU's receive path; written ahead by RX_RESERVE values it is one per RX_RESERVE."""
+    tx = SecOcSender(KEY, FreshnessStore(KEY, tmp_path))
+    rx = SecOcReceiver(KEY, store=FreshnessStore(KEY, tmp_path))
+    messages = 10 * RX_RESERVE
+    for _ in range(messages):
+        assert _verify(rx, tx.authenticate(AuthTarget.REMOTE_VEHICLE, PAYLOAD)) is AuthStatus.OK
+    assert rx.accepted == messages
+    assert rx.store_writes == messages // RX_RESERVE
+    # what the store holds is never below what was accepted
+    stored = FreshnessStore(KEY, tmp_path).accepted()[int(AuthTarget.REMOTE_VEHICLE)]
+    assert rx.last[int(AuthTarget.REMOTE_VEHICLE)] <= stored <= tx.freshness + RX_RESERVE
+
+
+@given(crash_after=st.integers(min_value=1, max_value=3 * RX_RESERVE))
+@settings(max_examples=25, deadline=None)
+def test_after_a_crash_nothing_accepted_before_it_verifies_again(
+    crash_after: int, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """Written ahead, the store still bounds every accepted value at any moment: a receiver
+    killed after any message and started again refuses every one of them (replays)."""
+    directory = tmp_path_factory.mktemp("store")
+    tx = SecOcSender(KEY, FreshnessStore(KEY, directory))
+    rx = SecOcReceiver(KEY, store=FreshnessStore(KEY, directory))
+    seen = []
+    for n in range(crash_after):
+        payload = PAYLOAD + bytes([n % 256])
+        auth = tx.authenticate(AuthTarget.REMOTE_VEHICLE, payload)
+        assert _verify(rx, auth, payload) is AuthStatus.OK
+        seen.append((payload, auth))
+    restarted = SecOcReceiver(KEY, store=FreshnessStore(KEY, directory))  # no close: a crash
+    for payload, auth in seen:
+        assert _verify(restarted, auth, payload) is not AuthStatus.OK
+    assert restarted.accepted == 0
+
+
+def test_a_restarted_receiver_refuses_at_most_the_reserve_of_a_sender_that_kept_going(
+    tmp_path: Path,
+) -> None:
+    """The price of writing ahead: the ECU restarts, the gateway does not; its next values up
+    to the stored bound are refused as not newer (at most RX_RESERVE), then all verify."""
+    tx = SecOcSender(KEY, FreshnessStore(KEY, tmp_path))
+    rx = SecOcReceiver(KEY, store=FreshnessStore(KEY, tmp_path))
+    for _ in range(5):
+        assert _verify(rx, tx.authenticate(AuthTarget.REMOTE_VEHICLE, PAYLOAD)) is AuthStatus.OK
+    restarted = SecOcReceiver(KEY, store=FreshnessStore(KEY, tmp_path))
+    statuses = [
+        _verify(restarted, tx.authenticate(AuthTarget.REMOTE_VEHICLE, PAYLOAD))
+        for _ in range(RX_RESERVE + 10)
+    ]
+    refused = statuses.index(AuthStatus.OK)
+    assert 0 < refused <= RX_RESERVE
+    assert set(statuses[:refused]) == {AuthStatus.REPLAYED}
+    assert set(statuses[refused:]) == {AuthStatus.OK}
