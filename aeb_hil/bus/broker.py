@@ -238,7 +238,8 @@ class BrokerProcess:
         (a new one by default) goes to it on its stdin, never on a command line."""
         token = token or new_token()
         stderr = tempfile.TemporaryFile()
-        argv = [sys.executable, "-m", "aeb_hil.bus.broker", "--port", str(port)]
+        # through aeb_hil.bus.lean: a broker never touches MF4 (0.4 s less start-up)
+        argv = [sys.executable, "-m", "aeb_hil.bus.lean", "aeb_hil.bus.broker", "--port", str(port)]
         try:
             proc = subprocess.Popen(
                 argv,

@@ -54,6 +54,7 @@ STOP_GRACE_S = 2.0
 PLANT_STOP_S = 10.0  # a stopped plant writes its truth within this
 ECU_MODULE = "aeb_hil.ecu_emulator.cli"
 PLANT_MODULE = "aeb_hil.plant.cli"
+LEAN_MODULE = "aeb_hil.bus.lean"
 RUN_TIME_FACTOR = 20  # a run may take this many times its simulated time before it times out
 DUT = "DUT"  # the device under test: our ECU emulator or the user's command
 KILL_NODES = {"ecu": DUT, "dut": DUT, "plant": "plant"}
@@ -106,8 +107,12 @@ def _bus_args(config: Mapping[str, Any]) -> list[str]:
     return args
 
 
-def _node_command(module: str) -> list[str]:
-    return [sys.executable, "-m", module]
+def _node_command(module: str, *, mf4: bool = False) -> list[str]:
+    """``python -m MODULE``; without ``mf4`` through :mod:`aeb_hil.bus.lean` (python-can's MF4
+    backend not imported: 0.4 s less start-up per process)."""
+    if mf4:
+        return [sys.executable, "-m", module]
+    return [sys.executable, "-m", LEAN_MODULE, module]
 
 
 class Processes:
@@ -274,8 +279,9 @@ def run_processes(
             procs.start(DUT, [*ecu_argv, *bus_args], workdir / "dut.log")
         plant_config = replace(scenario.plant_config(), run_id=secrets.randbelow(RUN_ID_MAX) + 1)
         truth_path = workdir / "truth.npz"
+        mf4_trace = trace_path is not None and mode == "lockstep" and _is_mf4(trace_path)
         plant_argv = [
-            *_node_command(PLANT_MODULE),
+            *_node_command(PLANT_MODULE, mf4=mf4_trace),
             "--mode",
             mode,
             "--config",
@@ -315,6 +321,10 @@ def run_processes(
     record = result_record(scenario, truth, dut_faults=faults, invalid_reasons=invalid)
     record["bus"] = f"{config.get('interface')} {_without_token(config.get('channel'))}"
     return RunResult(record, truth, None if count is None else int(count))
+
+
+def _is_mf4(path: Path) -> bool:
+    return path.suffix.lower() == ".mf4"
 
 
 def _without_token(channel: object) -> str:

@@ -103,3 +103,14 @@ def _dbcs() -> list[Path]:
     from aeb_hil.dbc.codec import DEFAULT_DBCS
 
     return [Path(p) for p in DEFAULT_DBCS]
+
+
+def test_a_lockstep_run_records_mf4_from_its_plant_process(tmp_path: Path) -> None:
+    """In lockstep the plant process writes the trace; the runner starts the other nodes
+    without python-can's MF4 backend (aeb_hil.bus.lean), so it must start this plant with it."""
+    path = tmp_path / "lockstep.mf4"
+    args = ["run", "--mode", "lockstep", "--system", "radar", "--ego-kph", "30", "--target-kph"]
+    assert cli.main([*args, "30", "--trace", str(path)]) == 0
+    frames = list(read_trace(path))
+    assert len(frames) > 1000
+    assert frames[0].timestamp < 0.1  # on the run's simulated time
