@@ -36,7 +36,7 @@ DEFAULT_TICK_TIMEOUT_S = 5.0
 RECV_SLICE_S = (
     0.05  # longest blocking receive while waiting: a deadline or a stop is seen this fast
 )
-SERVE_POLL_S = 0.2
+SERVE_POLL_S = 0.02  # a node sees its stop (SIGTERM at the end of a run) this fast
 STOP_COMMANDS = frozenset({RunCommand.STOP, RunCommand.SHUTDOWN})
 #: the answers that fill the place of the device under test
 DUT_NODE_IDS = frozenset({NodeId.ECU, NodeId.DUT})
