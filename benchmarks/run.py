@@ -8,7 +8,8 @@ Sections (docs/benchmarks.md explains each figure and its target):
   run, 101 runs, and the full sweep's wall time extrapolated from them);
 - ``scaling``: sweep wall time against the number of runs (1, 10, 100, 1,000: the 1,000 point is
   the paper sweep; not in ``--quick``) and against ``-j`` (1, 2); dask's local cluster against the
-  local process pool on the same runs;
+  local process pool on the same runs (the whole paper sweep, 1,008 runs; ``--quick`` 20;
+  ``--dask-runs N``);
 - ``lockstep``: one 60/60 km/h radar run over the multi-process bus: simulated/wall, per-tick round
   trip HIL_Tick -> HIL_TickDone from a trace, start-up time (wall minus stepping);
 - ``realtime``: ``aeb-plant``/``aeb-ecu --mode realtime`` on a private broker, repeated until about
@@ -24,6 +25,7 @@ A section that fails is reported as failed and the others still run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -90,7 +92,7 @@ FULL = Plan(
     scaling_counts=(1, 10, 100),
     scaling_reps_small=3,
     j1_max_runs=100,
-    dask_runs=100,
+    dask_runs=1008,  # issue 14: the whole paper sweep on a local dask cluster vs the pool
     lockstep_reps=5,
     lockstep_traced=3,
     realtime_stepping_s=60.0,
@@ -201,7 +203,10 @@ def section_scaling(plan: Plan, ctx: dict[str, Any]) -> dict[str, Any]:
         )
     executors: dict[str, Any] = {}
     chosen = pick(plan.dask_runs)
-    executors["local"] = sweeps.timed_sweep(chosen, jobs=2, executor="local")
+    if paper is not None and not paper.get("sampled") and len(chosen) == paper["runs"]:
+        executors["local"] = dict(paper, note="the paper sweep above")  # the same 1,008 runs
+    else:
+        executors["local"] = sweeps.timed_sweep(chosen, jobs=2, executor="local")
     import logging
 
     quiet = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
@@ -507,7 +512,13 @@ def _rows_scaling(r: dict[str, Any], plan: Plan) -> list[Row]:
     local, dask = r["executors"]["local"], r["executors"]["dask"]
     n = r["executor_runs"]
     rows.append(
-        (f"{n} runs -j 2, local pool", _f(local.get("wall_s"), ".2f", " s"), "", "", "1 rep")
+        (
+            f"{n} runs -j 2, local pool",
+            _f(local.get("wall_s"), ".2f", " s"),
+            "",
+            "",
+            "1 rep" + (f"; {local['note']}" if local.get("note") else ""),
+        )
     )
     if "error" in dask:
         rows.append((f"{n} runs -j 2, dask LocalCluster", "failed", "", "", dask["error"][:50]))
@@ -786,11 +797,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, metavar="OUT")
     parser.add_argument("--only", nargs="+", choices=SECTIONS, default=None, metavar="SECTION")
     parser.add_argument("--keep-traces", type=Path, default=None, metavar="DIR")
+    parser.add_argument(
+        "--dask-runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="runs of the dask-vs-local-pool comparison (section scaling; default 1008, quick 20)",
+    )
     args = parser.parse_args(argv)
+    if args.dask_runs is not None and args.dask_runs < 1:
+        parser.error(f"--dask-runs must be at least 1, got {args.dask_runs}")
     import can
 
     can.set_logging_level("error")
     plan = QUICK if args.quick else FULL
+    if args.dask_runs is not None:
+        plan = dataclasses.replace(plan, dask_runs=args.dask_runs)
     info = machine_info()
     results: dict[str, Any] = {}
     started = time.perf_counter()
