@@ -58,6 +58,7 @@ from typing import IO, Any
 import can
 from can.interfaces.virtual import VirtualBus, channels_lock
 
+from aeb_hil.bus import lean
 from aeb_hil.bus.config import (
     DEFAULT_BROKER_PORT,
     LOOPBACK_HOST,
@@ -238,8 +239,8 @@ class BrokerProcess:
         (a new one by default) goes to it on its stdin, never on a command line."""
         token = token or new_token()
         stderr = tempfile.TemporaryFile()
-        # through aeb_hil.bus.lean: a broker never touches MF4 (0.4 s less start-up)
-        argv = [sys.executable, "-m", "aeb_hil.bus.lean", "aeb_hil.bus.broker", "--port", str(port)]
+        # a broker never touches MF4: started lean (0.4 s less start-up)
+        argv = [*lean.command("aeb_hil.bus.broker"), "--port", str(port)]
         try:
             proc = subprocess.Popen(
                 argv,

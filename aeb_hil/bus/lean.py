@@ -16,17 +16,18 @@ from __future__ import annotations
 import runpy
 import sys
 
-#: the modules a lean process does not import
-SKIPPED = ("asammdf",)
+
+def command(module: str) -> list[str]:
+    """The argv that starts ``module`` the lean way: ``python -m aeb_hil.bus.lean MODULE``."""
+    return [sys.executable, "-m", "aeb_hil.bus.lean", module]
 
 
 def skip_mf4() -> bool:
     """Make ``import asammdf`` fail in this process; False (nothing done) when python-can or
     asammdf is already imported, since then it is too late to matter."""
-    if "can" in sys.modules or any(name in sys.modules for name in SKIPPED):
+    if "can" in sys.modules or "asammdf" in sys.modules:
         return False
-    for name in SKIPPED:
-        sys.modules[name] = None  # type: ignore[assignment]  # the import system's "not found"
+    sys.modules["asammdf"] = None  # type: ignore[assignment]  # the import system's "not found"
     return True
 
 

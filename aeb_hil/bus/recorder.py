@@ -33,6 +33,11 @@ def _suffix(path: Path) -> str:
     return suffix
 
 
+def needs_mf4_backend(path: str | Path) -> bool:
+    """Whether writing a trace to ``path`` takes python-can's MF4 backend (asammdf)."""
+    return Path(path).suffix.lower() == ".mf4"
+
+
 def trace_writer(path: str | Path) -> can.Listener:
     """python-can's writer for the suffix of ``path`` (``HilError`` for any other suffix)."""
     path = Path(path)

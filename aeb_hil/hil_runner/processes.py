@@ -37,10 +37,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
+from aeb_hil.bus import lean
 from aeb_hil.bus.broker import default_bus_session, session_env
 from aeb_hil.bus.config import open_bus, vcan_available
 from aeb_hil.bus.errors import HilError
-from aeb_hil.bus.recorder import TraceRecorder
+from aeb_hil.bus.recorder import TraceRecorder, needs_mf4_backend
 from aeb_hil.dbc.codec import Codec
 from aeb_hil.dbc.secoc import KEY_ENV, KEY_FILE_ENV, STORE_ENV, write_key_file
 from aeb_hil.hil_runner.scenario import Scenario
@@ -54,7 +55,6 @@ STOP_GRACE_S = 2.0
 PLANT_STOP_S = 10.0  # a stopped plant writes its truth within this
 ECU_MODULE = "aeb_hil.ecu_emulator.cli"
 PLANT_MODULE = "aeb_hil.plant.cli"
-LEAN_MODULE = "aeb_hil.bus.lean"
 RUN_TIME_FACTOR = 20  # a run may take this many times its simulated time before it times out
 DUT = "DUT"  # the device under test: our ECU emulator or the user's command
 KILL_NODES = {"ecu": DUT, "dut": DUT, "plant": "plant"}
@@ -110,9 +110,7 @@ def _bus_args(config: Mapping[str, Any]) -> list[str]:
 def _node_command(module: str, *, mf4: bool = False) -> list[str]:
     """``python -m MODULE``; without ``mf4`` through :mod:`aeb_hil.bus.lean` (python-can's MF4
     backend not imported: 0.4 s less start-up per process)."""
-    if mf4:
-        return [sys.executable, "-m", module]
-    return [sys.executable, "-m", LEAN_MODULE, module]
+    return [sys.executable, "-m", module] if mf4 else lean.command(module)
 
 
 class Processes:
@@ -279,7 +277,7 @@ def run_processes(
             procs.start(DUT, [*ecu_argv, *bus_args], workdir / "dut.log")
         plant_config = replace(scenario.plant_config(), run_id=secrets.randbelow(RUN_ID_MAX) + 1)
         truth_path = workdir / "truth.npz"
-        mf4_trace = trace_path is not None and mode == "lockstep" and _is_mf4(trace_path)
+        mf4_trace = trace_path is not None and mode == "lockstep" and needs_mf4_backend(trace_path)
         plant_argv = [
             *_node_command(PLANT_MODULE, mf4=mf4_trace),
             "--mode",
@@ -321,10 +319,6 @@ def run_processes(
     record = result_record(scenario, truth, dut_faults=faults, invalid_reasons=invalid)
     record["bus"] = f"{config.get('interface')} {_without_token(config.get('channel'))}"
     return RunResult(record, truth, None if count is None else int(count))
-
-
-def _is_mf4(path: Path) -> bool:
-    return path.suffix.lower() == ".mf4"
 
 
 def _without_token(channel: object) -> str:
