@@ -14,7 +14,8 @@ reported: some other run, or someone else, is on this bus).
 
 On the node side (:func:`serve`), frames received between two ticks are delivered with the time
 of the tick that consumes them, exactly as the inprocess loop delivers them, which is what makes
-lockstep compute the same numbers as inprocess. ``HIL_RunControl`` Stop or Shutdown ends it.
+lockstep compute the same numbers as inprocess. ``HIL_RunControl`` Stop or Shutdown ends it;
+Reset ends the run, and a node that serves run after run waits for the next handshake.
 """
 
 from __future__ import annotations
@@ -211,14 +212,18 @@ class _Follower:
             self.codec.encode("HIL_TickDone", {"Step": step, "NodeId": self.node_id, "RunId": rid})
         )
 
-    def stop_requested(self, msg: can.Message) -> bool:
+    def _control(self, msg: can.Message) -> int | None:
+        """The command of a ``HIL_RunControl`` of this run, else None."""
         ctl = self.codec.decode(msg)
-        return (
-            ctl is not None
-            and ctl.fresh
-            and ctl.signals.get("Command") in STOP_COMMANDS
-            and int(ctl.signals.get("RunId", -1)) == self.run_id
-        )
+        if ctl is None or not ctl.fresh or int(ctl.signals.get("RunId", -1)) != self.run_id:
+            return None
+        return int(ctl.signals.get("Command", -1))
+
+    def stop_requested(self, msg: can.Message) -> bool:
+        return self._control(msg) in STOP_COMMANDS
+
+    def reset_requested(self, msg: can.Message) -> bool:
+        return self._control(msg) == RunCommand.RESET
 
 
 def serve(
@@ -229,24 +234,37 @@ def serve(
     stop: threading.Event,
     *,
     node_id: int = NodeId.ECU,
+    renew: Callable[[], Any] | None = None,
 ) -> int:
     """A node's end: answer every ``HIL_Tick(k)`` with ``HIL_TickDone(k)`` after the work due at
     ``k``; until ``stop`` is set or ``HIL_RunControl`` says Stop/Shutdown. Returns 0.
 
-    ``node`` has ``receive(msg, now_ns)`` (store) and ``tick(now_ns)`` (compute and send).
+    ``node`` has ``receive(msg, now_ns)`` (store) and ``tick(now_ns)`` (compute and send), and
+    a ``codec`` when ``renew`` is given.
 
     Only the run's own time moves it on: the handshake's ``RunId`` is the run's; a tick of
     another ``RunId``, or whose ``Step`` is not the next tick (one tick period on), does no work
     and gets no answer (a forged ``HIL_Tick`` cannot freeze or jump the node's clock; the plant
     reports the foreign sender). Run control is obeyed only with the run's ``RunId``.
+
+    ``renew``: the node serves run after run. ``HIL_RunControl`` Reset with the run's ``RunId``
+    ends the run; frames are dropped until the next handshake (``HIL_Tick(0)``), where
+    ``renew()`` gives the node of the new run (built then, so that it reads the configuration
+    the bench wrote for that run, such as its V2X key). Without ``renew`` Reset is ignored.
     """
     tick_id = codec.frame_id("HIL_Tick")
     control_id = codec.frame_id("HIL_RunControl")
-    follower = _Follower(node, bus, codec, schedule, node_id)
+    follower: _Follower | None = _Follower(node, bus, codec, schedule, node_id)
     while not stop.is_set():
         msg = bus.recv(timeout=SERVE_POLL_S)
         if msg is None:
             continue
+        if follower is None:  # between runs: wait for the next run's handshake
+            if msg.arbitration_id != tick_id or msg.is_extended_id or not _is_handshake(codec, msg):
+                continue
+            assert renew is not None
+            node = renew()
+            follower = _Follower(node, bus, node.codec, schedule, node_id)
         if msg.is_extended_id:
             follower.pending.append(msg)
         elif msg.arbitration_id == tick_id:
@@ -254,6 +272,13 @@ def serve(
         elif msg.arbitration_id == control_id:
             if follower.stop_requested(msg):
                 return 0
+            if renew is not None and follower.reset_requested(msg):
+                follower = None
         else:
             follower.pending.append(msg)
     return 0
+
+
+def _is_handshake(codec: Codec, msg: can.Message) -> bool:
+    tick = codec.decode(msg)
+    return tick is not None and tick.fresh and int(tick.signals["Step"]) == 0

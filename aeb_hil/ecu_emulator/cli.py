@@ -6,7 +6,9 @@
   ``AEB_BrakeRequest`` period on the monotonic clock, against absolute deadlines.
 
 The V2X key comes from ``--v2x-key-file`` or ``$AEB_HIL_V2X_KEY``; without one the ECU never
-uses V2X data.
+uses V2X data. In lockstep, ``HIL_RunControl`` Reset with the run's ``RunId`` ends the run and
+the ECU waits for the next run's handshake, where it starts again as at power-on (the key file
+read again): the bench's persistent sweeps (:mod:`aeb_hil.hil_runner.persistent`).
 """
 
 from __future__ import annotations
@@ -35,10 +37,16 @@ NOTIFIER_POLL_S = 0.05
 LATE_BOUND_NS = 2 * NS_PER_MS
 
 
-def run_lockstep(node: EcuNode, bus: can.BusABC, stop: threading.Event) -> int:
-    """Serve ``HIL_Tick`` until ``stop`` is set or run control says stop."""
+def run_lockstep(
+    node: EcuNode,
+    bus: can.BusABC,
+    stop: threading.Event,
+    renew: Callable[[], EcuNode] | None = None,
+) -> int:
+    """Serve ``HIL_Tick`` until ``stop`` is set or run control says stop; with ``renew``, run
+    after run (``HIL_RunControl`` Reset: the next handshake gets ``renew()``'s fresh node)."""
     schedule = Schedule((), node.tick_period_steps)
-    return serve(node, bus, node.codec, schedule, stop)
+    return serve(node, bus, node.codec, schedule, stop, renew=renew)
 
 
 class _CallbackListener(can.Listener):
@@ -156,20 +164,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     try:
-        codec = Codec()
-        key = load_key(args.v2x_key_file)
-        node = EcuNode(
-            None,
-            codec,
-            make_params(args.system),
-            v2x_key=key,
-            actuation=args.actuation,
-            freshness=FreshnessStore(key) if key else None,
-        )
+        params = make_params(args.system)
+
+        def power_on(bus: can.BusABC | None) -> EcuNode:
+            """The ECU as it starts: its V2X key read now (the bench writes one per run)."""
+            key = load_key(args.v2x_key_file)
+            return EcuNode(
+                bus,
+                Codec(),
+                params,
+                v2x_key=key,
+                actuation=args.actuation,
+                freshness=FreshnessStore(key) if key else None,
+            )
+
+        node = power_on(None)
         with open_bus(bus_config_from_args(args)) as bus:
             node.bus = bus
             if args.mode == "lockstep":
-                return run_lockstep(node, bus, stop)
+                return run_lockstep(node, bus, stop, renew=lambda: power_on(bus))
             latencies: list[int] = []
             wake: list[int] = []
             try:

@@ -269,7 +269,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     s.add_argument("--mode", choices=MODES, default="inprocess", help="as for hil run")
     s.add_argument("--seed", type=int, default=0, help="seed of every run")
     s.add_argument(
-        "-j", "--jobs", type=_positive_int, default=1, help="runs at once (inprocess only)"
+        "-j",
+        "--jobs",
+        type=_positive_int,
+        default=1,
+        help="runs at once: inprocess worker processes, or lockstep lanes (each its own "
+        "private broker, plant and ECU); realtime: 1",
     )
     s.add_argument("--executor", choices=EXECUTORS, default="local", help="where the runs execute")
     s.add_argument(
@@ -277,6 +282,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     s.add_argument("--plot", type=Path, default=None, metavar="FILE", help="PNG of the grid map(s)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.add_argument(
+        "--process-per-run",
+        action="store_true",
+        help="lockstep: start the broker, plant and ECU for every run, as hil run does (default: "
+        "nodes that serve run after run, reset by HIL_RunControl between runs)",
+    )
     s.set_defaults(func=cmd_sweep)
 
     r = sub.add_parser(
@@ -619,8 +630,6 @@ def _world_text(r: dict[str, Any]) -> str:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     check_outputs(args.json, args.plot)
-    if args.mode != "inprocess" and args.jobs > 1:
-        raise HilError("sweeps in lockstep/realtime run one at a time: use -j 1")
     mu_maps = args.mu_map if args.mu_map else [None]
     if args.scenario is not None:
         grid, scenarios = _scenario_sweep(args, mu_maps)
@@ -643,10 +652,24 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             sides=args.side,
         )
     started = time.monotonic()
-    runs = sweep(scenarios, jobs=args.jobs, executor=args.executor, progress=not args.no_progress)
+    runs = sweep(
+        scenarios,
+        jobs=args.jobs,
+        executor=args.executor,
+        progress=not args.no_progress,
+        reuse_nodes=not args.process_per_run,
+    )
     wall_s = time.monotonic() - started
     summary = summarise(runs, grid)
-    summary.update({"wall_s": round(wall_s, 2), "runs_per_s": round(len(runs) / wall_s, 2)})
+    simulated_s = sum(float(r.get("duration_s", 0.0)) for r in runs if "error" not in r)
+    summary.update(
+        {
+            "wall_s": round(wall_s, 2),
+            "runs_per_s": round(len(runs) / wall_s, 2),
+            "simulated_s": round(simulated_s, 3),
+            "sim_per_wall": round(simulated_s / wall_s, 2),
+        }
+    )
     summary.update({"mode": args.mode, "seed": args.seed, **provenance()})
     args.json.write_text(json.dumps({"grid": grid, "runs": runs, "summary": summary}, indent=1))
     for g in summary["groups"]:
@@ -660,7 +683,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if scored(grid):
         print(cell_tables(runs))
     print(
-        f"{len(runs)} runs in {wall_s:.1f} s ({len(runs) / wall_s:.1f} runs/s); json: {args.json}"
+        f"{len(runs)} runs in {wall_s:.1f} s ({len(runs) / wall_s:.2f} runs/s), "
+        f"{simulated_s:.1f} s simulated: {simulated_s / wall_s:.2f}x real time ({args.mode}"
+        f"{', nodes started per run' if args.process_per_run and args.mode == 'lockstep' else ''}"
+        f"); json: {args.json}"
     )
     if args.plot is not None:
         from aeb_hil.hil_runner.plots import plot_sweep

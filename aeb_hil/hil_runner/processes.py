@@ -211,6 +211,14 @@ class _ControlPipe:
         line = self._reader.readline()
         return line.strip() if line else None
 
+    def send(self, line: str) -> None:
+        """One line to the plant (``--serve``: a run request)."""
+        try:
+            self._writer.write(line + "\n")
+            self._writer.flush()
+        except OSError as exc:
+            raise HilError(f"the plant's control pipe is closed: {exc}") from None
+
     def resume(self) -> None:
         try:
             self._writer.write("resume\n")

@@ -12,9 +12,11 @@ Grids:
 from __future__ import annotations
 
 import itertools
+import queue
 import sys
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from contextlib import ExitStack
 from dataclasses import replace
 from typing import Any
 
@@ -145,11 +147,45 @@ def _run_one(scenario_dict: dict[str, Any]) -> dict[str, Any]:
     try:
         return run(scenario).record
     except Exception as exc:  # one failed cell must not lose the others
-        return {
-            **scenario.to_dict(),
-            "mu_map": scenario.effective_mu_map,
-            "error": f"{type(exc).__name__}: {exc}",
-        }
+        return _error_record(scenario, exc)
+
+
+def _error_record(scenario: Scenario, exc: Exception) -> dict[str, Any]:
+    return {
+        **scenario.to_dict(),
+        "mu_map": scenario.effective_mu_map,
+        "error": f"{type(exc).__name__}: {exc}",
+    }
+
+
+def _map_lockstep(items: list[dict[str, Any]], jobs: int) -> Iterator[dict[str, Any]]:
+    """Lockstep runs on persistent nodes (:mod:`aeb_hil.hil_runner.persistent`): ``jobs``
+    lanes, each its own private broker, plant and ECU, run after run."""
+    from aeb_hil.hil_runner.persistent import LockstepSession
+    from aeb_hil.hil_runner.processes import private_bus
+
+    if jobs > 1 and not private_bus(None):
+        raise HilError(
+            "-j N in lockstep gives each lane a private broker; the default bus here is vcan0, "
+            "which every lane would share: use -j 1"
+        )
+    with ExitStack() as stack:
+        lanes: queue.SimpleQueue[LockstepSession] = queue.SimpleQueue()
+        for _ in range(jobs):
+            lanes.put(stack.enter_context(LockstepSession()))
+
+        def one(item: dict[str, Any]) -> dict[str, Any]:
+            scenario = Scenario.from_dict(item)
+            lane = lanes.get()
+            try:
+                return lane.run(scenario).record
+            except Exception as exc:  # one failed cell must not lose the others
+                return _error_record(scenario, exc)
+            finally:
+                lanes.put(lane)
+
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            yield from pool.map(one, items)
 
 
 def _map_local(items: list[dict[str, Any]], jobs: int) -> Iterator[dict[str, Any]]:
@@ -209,14 +245,27 @@ def sweep(
     jobs: int = 1,
     executor: str = "local",
     progress: bool | Callable[[int, int], None] = False,
+    reuse_nodes: bool = True,
 ) -> list[dict[str, Any]]:
-    """Run every scenario; results in the same order. ``progress`` shows a bar on stderr."""
+    """Run every scenario; results in the same order. ``progress`` shows a bar on stderr.
+
+    Lockstep sweeps on the local executor run on persistent nodes (``jobs`` lanes), unless
+    ``reuse_nodes`` is False: then every run starts its own broker and processes, one at a
+    time, as ``hil run`` does. Realtime sweeps run one at a time."""
     if executor not in EXECUTORS:
         raise HilError(f"unknown executor {executor!r} (choose from {', '.join(EXECUTORS)})")
     if jobs < 1:
         raise HilError(f"-j must be at least 1, got {jobs}")
     items = [s.to_dict() for s in scenarios]
+    modes = {s.mode for s in scenarios}
+    if jobs > 1 and modes - {"inprocess"} and not (modes == {"lockstep"} and reuse_nodes):
+        raise HilError(
+            "realtime runs, and lockstep runs in processes of their own, run one at a time: "
+            "use -j 1"
+        )
     mapper = {"local": _map_local, "dask": _map_dask, "ray": _map_ray}[executor]
+    if modes == {"lockstep"} and executor == "local" and reuse_nodes:
+        mapper = _map_lockstep
     bar = None
     callback = progress if callable(progress) else None
     if progress is True:

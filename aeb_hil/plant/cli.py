@@ -10,12 +10,14 @@ ends, the fault is in the truth and the exit status is 0.
 Run control between the runner and the plant does not ride the DUT's bus: ``--pause-at S``
 with ``--control-fds R,W`` (a pipe pair the runner passes) makes the plant write ``pause S``
 when the simulated time reaches S seconds and, in lockstep, wait for ``resume`` (the runner's
-``--kill NODE@S`` uses it); SIGTERM stops the run at the next step or tick.
+``--kill NODE@S`` uses it); SIGTERM stops the run at the next step or tick. ``--serve`` makes
+the same pipe carry run after run (:func:`serve_runs`: the runner's persistent sweeps).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import signal
@@ -43,6 +45,7 @@ from aeb_hil.bus.lockstep import (
 from aeb_hil.bus.recorder import TraceRecorder
 from aeb_hil.bus.rt import add_rt_arguments, protected
 from aeb_hil.dbc.codec import Codec
+from aeb_hil.dbc.enums import RunCommand
 from aeb_hil.dbc.secoc import FreshnessStore, load_key
 from aeb_hil.plant.config import PlantConfig
 from aeb_hil.plant.node import BRAKE_REQUEST, PlantNode
@@ -78,6 +81,26 @@ class Control:
             self._out.flush()
             if wait:
                 self._in.readline()  # "resume" (or EOF: the runner has gone; go on)
+
+    def request(self) -> dict[str, Any] | None:
+        """``--serve``: the runner's next run, one JSON object per line; None at EOF."""
+        if self._in is None:
+            return None
+        line = self._in.readline()
+        if not line:
+            return None
+        try:
+            data = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--serve: a run request is not JSON: {exc}") from None
+        if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+            raise ValueError('--serve: a run request is {"config": {...}, "truth": PATH}')
+        return data
+
+    def reply(self, text: str) -> None:
+        if self._out is not None:
+            self._out.write(text.replace("\n", " ") + "\n")
+            self._out.flush()
 
 
 def run_lockstep(
@@ -291,6 +314,49 @@ def _stamped(msg: can.Message, now_ns: int) -> can.Message:
     )
 
 
+def serve_runs(
+    bus: can.BusABC,
+    control: Control,
+    *,
+    key_file: str | None,
+    tick_timeout_s: float,
+    start_timeout_s: float,
+    stop: threading.Event,
+) -> int:
+    """``--serve``: lockstep run after run on one bus, each asked for on the control pipe.
+
+    A request is one line of JSON, ``{"config": {PlantConfig}, "truth": PATH}`` (optional
+    ``"start_timeout"``); the plant reads the V2X key file again, runs the scenario as
+    :func:`run_lockstep` does, sends ``HIL_RunControl`` Reset with the run's ``RunId`` (a DUT
+    that serves run after run waits for the next handshake; docs/dut-contract.md section 7),
+    writes the truth and answers ``done`` (``error: TEXT`` for a request it could not run).
+    EOF on the pipe, or SIGTERM, ends it after the run in progress.
+    """
+    while not stop.is_set():
+        request = control.request()
+        if request is None:
+            return 0
+        try:
+            key = load_key(key_file)
+            config = PlantConfig.from_dict(request["config"], key)
+            plant = PlantNode(bus, Codec(), config, FreshnessStore(key) if key else None)
+        except (ValueError, TypeError) as exc:
+            control.reply(f"error: {exc}")
+            continue
+        drain(bus, lambda msg, now_ns: None, 0)  # nothing of a run before this one
+        run_lockstep(
+            plant,
+            bus,
+            tick_timeout_s=tick_timeout_s,
+            start_timeout_s=float(request.get("start_timeout", start_timeout_s)),
+            stop=stop,
+        )
+        plant.send_run_control(RunCommand.RESET)
+        plant.save_truth(Path(request["truth"]))
+        control.reply(f"done {plant.end_reason} {plant.now_s:.3f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="aeb-plant", description="aeb-hil plant simulator")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
@@ -312,6 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--pause-at", default="", help="comma-separated simulated seconds to pause at (runner)"
     )
     parser.add_argument("--control-fds", default=None, help="R,W: the runner's control pipe")
+    parser.add_argument(
+        "--serve",
+        action="store_true",
+        help="lockstep: run after run, each asked for on --control-fds (the runner's sweeps)",
+    )
     parser.add_argument(
         "--v2x-key-file",
         default=None,
@@ -346,6 +417,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
+        if args.serve:
+            if args.mode != "lockstep" or not args.control_fds or args.trace or args.pause_at:
+                raise ValueError(
+                    "--serve needs --mode lockstep and --control-fds, no --trace or --pause-at"
+                )
+            with open_bus(bus_config_from_args(args)) as bus:
+                return serve_runs(
+                    bus,
+                    Control(args.control_fds, ()),
+                    key_file=args.v2x_key_file,
+                    tick_timeout_s=args.tick_timeout,
+                    start_timeout_s=args.start_timeout,
+                    stop=stop,
+                )
         key = load_key(args.v2x_key_file)
         config = PlantConfig.from_json(args.config, key)
         pause_at = [float(x) for x in args.pause_at.split(",") if x.strip()]

@@ -359,6 +359,14 @@ class PlantNode:
             },
         )
 
+    def send_run_control(self, command: int) -> None:
+        """``HIL_RunControl`` with this run's ``RunId`` (Reset: the run is over, another follows
+        on this bus)."""
+        self._send(
+            "HIL_RunControl",
+            {"Command": int(command), "ScenarioId": 0, "RunId": self.config.run_id},
+        )
+
     def _dut_brake_demand(self, fresh: bool, dt_s: float) -> float:
         """The DUT's brake demand (0..1 of the maximum pressure) for this step."""
         if fresh and self.cmd_mode == ActuationMode.DECEL:
