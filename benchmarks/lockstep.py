@@ -10,6 +10,10 @@ exchange (HIL_Tick sent -> every HIL_TickDone in: the bus hops and the ECU's wor
 plant's own share (its 10 steps and their frames). Start-up and shut-down = wall time of
 ``run()`` minus the stepping. ``--traced`` runs also write a trace (what the recorder costs).
 
+Persistent nodes (``hil sweep --mode lockstep``, :mod:`aeb_hil.hil_runner.persistent`): the
+same run ``reps + 1`` times in one ``LockstepSession``; the first starts the nodes, the others
+reuse them (their wall time minus their stepping is the per-run overhead of a sweep).
+
 """
 
 from __future__ import annotations
@@ -62,16 +66,47 @@ def timed_run(scenario: Scenario, trace: Path | None = None) -> dict[str, Any]:
     }
 
 
+def _timing(record: dict[str, Any], wall_s: float) -> dict[str, Any]:
+    simulated_s = float(record["duration_s"])
+    timing = record.get("lockstep") or {}
+    stepping_s = timing.get("stepping_s")
+    return {
+        "wall_s": wall_s,
+        "simulated_s": simulated_s,
+        "sim_per_wall": simulated_s / wall_s,
+        "stepping_s": stepping_s,
+        "overhead_s": wall_s - stepping_s if stepping_s is not None else None,
+    }
+
+
+def persistent_runs(scenario: Scenario, reps: int) -> list[dict[str, Any]]:
+    """``reps + 1`` runs in one session: the first starts the nodes (``reused`` False)."""
+    from aeb_hil.hil_runner.persistent import LockstepSession
+
+    runs = []
+    with LockstepSession() as session:
+        for i in range(reps + 1):
+            start = time.perf_counter()
+            record = session.run(scenario).record
+            runs.append({**_timing(record, time.perf_counter() - start), "reused": i > 0})
+    return runs
+
+
+def _med(runs: list[dict[str, Any]], key: str) -> float | None:
+    values = [r[key] for r in runs if r.get(key) is not None]
+    return statistics.median(values) if values else None
+
+
 def measure(reps: int, traced: int) -> dict[str, Any]:
-    """``reps`` runs without a trace (for simulated/wall) and ``traced`` runs with one."""
+    """``reps`` runs without a trace (for simulated/wall), ``traced`` runs with one, and
+    ``reps`` runs on persistent nodes."""
     scenario = lockstep_scenario()
     plain = [timed_run(scenario) for _ in range(reps)]
     with tempfile.TemporaryDirectory(prefix="aeb-bench-ls-") as tmp:
         traced_runs = [timed_run(scenario, Path(tmp) / f"ls{i}.log") for i in range(traced)]
-
-    def med(runs: list[dict[str, Any]], key: str) -> float | None:
-        values = [r[key] for r in runs if r.get(key) is not None]
-        return statistics.median(values) if values else None
+    persistent = persistent_runs(scenario, reps)
+    reused = [r for r in persistent if r["reused"]]
+    med = _med
 
     return {
         "scenario": scenario.to_dict(),
@@ -89,7 +124,12 @@ def measure(reps: int, traced: int) -> dict[str, Any]:
         "rtt_median_ms": med(plain, "rtt_median_ms"),
         "rtt_p99_ms": med(plain, "rtt_p99_ms"),
         "plant_share_median_ms": med(plain, "plant_share_median_ms"),
+        "persistent_sim_per_wall": med(reused, "sim_per_wall"),
+        "persistent_wall_s": med(reused, "wall_s"),
+        "persistent_overhead_s": med(reused, "overhead_s"),
+        "persistent_first_wall_s": persistent[0]["wall_s"],
         "runs": plain + traced_runs,
+        "persistent_runs": persistent,
     }
 
 
@@ -101,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     result = measure(args.reps, args.traced)
     for key, value in result.items():
-        if key != "runs":
+        if key not in ("runs", "persistent_runs"):
             print(f"{key:<22} {value}")
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=1))

@@ -541,7 +541,7 @@ def _rows_lockstep(r: dict[str, Any], plan: Plan) -> list[Row]:
     whole = r["sim_per_wall"]
     stepping = r["sim_per_stepping"]
     startup = r["startup_s"]
-    return [
+    rows: list[Row] = [
         (
             "lockstep 60/60 simulated / wall",
             _f(whole, ".2f", "x"),
@@ -577,6 +577,32 @@ def _rows_lockstep(r: dict[str, Any], plan: Plan) -> list[Row]:
             f"<= {LOCKSTEP_STARTUP_TARGET_S:g} s",
             _verdict(startup is not None and startup <= LOCKSTEP_STARTUP_TARGET_S),
             f"{reps}; handshake {_f(r.get('handshake_s'), '.3f', ' s')}",
+        ),
+    ]
+    return rows + _rows_persistent(r, reps)
+
+
+def _rows_persistent(r: dict[str, Any], reps: str) -> list[Row]:
+    """The same run on persistent nodes (lockstep sweeps); absent from older results."""
+    if r.get("persistent_sim_per_wall") is None:
+        return []
+    whole = r["persistent_sim_per_wall"]
+    overhead = r["persistent_overhead_s"]
+    return [
+        (
+            "lockstep 60/60 on persistent nodes (sweeps)",
+            _f(whole, ".2f", "x"),
+            f">= {LOCKSTEP_RUN_TARGET_RATIO:g}x",
+            _verdict(whole >= LOCKSTEP_RUN_TARGET_RATIO),
+            f"{reps} reused; {r['persistent_wall_s']:.2f} s per run, the first (nodes "
+            f"started) {r['persistent_first_wall_s']:.2f} s",
+        ),
+        (
+            "  per-run overhead on persistent nodes",
+            _f(overhead, ".3f", " s"),
+            f"<= {LOCKSTEP_STARTUP_TARGET_S:g} s",
+            _verdict(overhead is not None and overhead <= LOCKSTEP_STARTUP_TARGET_S),
+            "wall - stepping: request, handshake, truth file, verdict",
         ),
     ]
 
