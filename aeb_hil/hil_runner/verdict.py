@@ -85,6 +85,27 @@ def rectangle_gap(a: Array, b: Array) -> Array:
     return np.where(_overlap(a, b), 0.0, gap)
 
 
+def rectangle_gap_screened(a: Array, b: Array) -> Array:
+    """:func:`rectangle_gap` where it matters, a cheap lower bound elsewhere.
+
+    Exact at every sample whose gap can be the smallest of the run or zero; at every other
+    sample the bound (centre distance minus both half-diagonals) is larger than the smallest gap
+    and than 0. So ``min()`` and ``<= 0.0`` give what :func:`rectangle_gap` gives, at a small
+    share of its cost: a run's closest approach spans few of its thousands of samples.
+    """
+    centre_a, centre_b = a.mean(axis=1), b.mean(axis=1)
+    centres = np.hypot(*(centre_a - centre_b).T)  # >= the gap: each centre is inside its box
+    radius_a = np.hypot(*(a[:, 0] - centre_a).T)
+    radius_b = np.hypot(*(b[:, 0] - centre_b).T)
+    lower = centres - radius_a - radius_b  # <= the gap
+    if not lower.size:
+        return lower
+    near = np.flatnonzero(lower <= centres.min())
+    out = np.maximum(lower, 0.0)
+    out[near] = rectangle_gap(a[near], b[near])
+    return out
+
+
 def _activation_index(truth: Mapping[str, Any]) -> int | None:
     """First sample where the DUT's applied demand had built brake pressure, else None."""
     demand = np.asarray(truth.get("dut_brake_demand", truth["brake_pedal_cmd"]), dtype=float)
@@ -114,7 +135,7 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
         float(truth["target_length_m"]),
         float(truth["target_width_m"]),
     )
-    gap = rectangle_gap(ego, target)
+    gap = rectangle_gap_screened(ego, target)
     contact = gap  # the ego's distance to anything it can hit
     collision_with = "target"
     # the same boxes as the plant's world: a parked car the ego touches is a collision too
@@ -124,7 +145,7 @@ def judge(truth: Mapping[str, Any]) -> dict[str, Any]:
         corners = rectangle_corners(
             np.full(n, x), np.full(n, y), np.full(n, heading), length, width
         )
-        box_gap = rectangle_gap(ego, corners)
+        box_gap = rectangle_gap_screened(ego, corners)
         box_hit, first_hit = np.flatnonzero(box_gap <= 0.0), np.flatnonzero(contact <= 0.0)
         if box_hit.size and (not first_hit.size or box_hit[0] < first_hit[0]):
             collision_with = f"obstruction {i}"

@@ -352,7 +352,7 @@ def serve_runs(
             stop=stop,
         )
         plant.send_run_control(RunCommand.RESET)
-        plant.save_truth(Path(request["truth"]))
+        plant.save_truth(Path(request["truth"]), compress=False)  # read by the runner at once
         control.reply(f"done {plant.end_reason} {plant.now_s:.3f}")
     return 0
 

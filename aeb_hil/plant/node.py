@@ -490,8 +490,8 @@ class PlantNode:
             "trace_frames": self.trace_frames,
         }
 
-    def save_truth(self, path: Path) -> None:
-        self.recorder.save(path, self.meta())
+    def save_truth(self, path: Path, *, compress: bool = True) -> None:
+        self.recorder.save(path, self.meta(), compress=compress)
 
 
 def _stage_name(value: int) -> str:

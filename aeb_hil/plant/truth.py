@@ -76,10 +76,12 @@ class TruthRecorder:
         table = np.asarray(self._rows, dtype=float).reshape(len(self._rows), len(TRUTH_KEYS))
         return {key: np.ascontiguousarray(table[:, i]) for i, key in enumerate(TRUTH_KEYS)}
 
-    def save(self, path: Path, meta: Mapping[str, Any]) -> None:
+    def save(self, path: Path, meta: Mapping[str, Any], *, compress: bool = True) -> None:
+        """An ``.npz``; uncompressed for a file the runner reads at once (a tenth of the time,
+        three times the size)."""
         data: dict[str, Any] = self.arrays()
         data["meta"] = np.asarray(json.dumps(dict(meta)))
-        np.savez_compressed(path, **data)
+        (np.savez_compressed if compress else np.savez)(path, **data)
 
 
 def load_truth(path: Path) -> dict[str, Any]:
