@@ -671,6 +671,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         }
     )
     summary.update({"mode": args.mode, "seed": args.seed, **provenance()})
+    if args.mode == "lockstep":
+        summary["lockstep_nodes"] = "per-run" if args.process_per_run else "persistent"
     args.json.write_text(json.dumps({"grid": grid, "runs": runs, "summary": summary}, indent=1))
     for g in summary["groups"]:
         score = f", score {100 * g['score']:.1f} %" if "score" in g else ""

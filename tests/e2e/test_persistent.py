@@ -123,6 +123,9 @@ def test_hil_sweep_lockstep_reuses_nodes_and_reports_its_throughput(tmp_path: Pa
         assert a["mode"] == b["mode"] == "lockstep"
         _same_numbers(a, b)
         _same_numbers(a, c)
+    assert out["lanes"]["summary"]["lockstep_nodes"] == "persistent"
+    assert out["per-run"]["summary"]["lockstep_nodes"] == "per-run"
+    assert "lockstep_nodes" not in out["inprocess"]["summary"]
     summary = out["lanes"]["summary"]
     assert summary["simulated_s"] == pytest.approx(out["inprocess"]["summary"]["simulated_s"])
     assert summary["sim_per_wall"] > 0
