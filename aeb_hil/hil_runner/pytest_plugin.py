@@ -13,7 +13,13 @@ Without ``--hil-dut-cmd`` the fixtures test our own ECU emulator (``aeb-ecu``). 
 ``--hil-dut-cmd`` (command that starts the ECU under test), ``--hil-dut-on-bus`` (it is already
 running on the bus), ``--hil-mode`` (lockstep or realtime; inprocess runs without a bus),
 ``--hil-interface``/``--hil-channel`` (python-can bus; default vcan0 when present, else the
-loopback broker), ``--hil-start-timeout``.
+loopback broker), ``--hil-start-timeout``, ``--hil-process-per-run``.
+
+Lockstep runs of our own ECU emulator share one plant and one ECU process across the whole test
+session (:class:`aeb_hil.hil_runner.persistent.LockstepSession`: every run still starts from
+fresh nodes, its own RunId and V2X key), which saves about 1 s of process start per run;
+``--hil-process-per-run`` starts them for every run. A DUT of yours (``--hil-dut-cmd``) is
+started per run.
 """
 
 from __future__ import annotations
@@ -48,6 +54,12 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         type=float,
         default=3.0,
         help="s the plant waits for the DUT's first answer (default 3; slower: FAIL)",
+    )
+    group.addoption(
+        "--hil-process-per-run",
+        action="store_true",
+        help="lockstep with our ECU: start the plant and the ECU for every run (default: one "
+        "plant and one ECU process for the session, reset between runs)",
     )
 
 
@@ -85,19 +97,61 @@ def hil_bus(hil_bus_config: dict[str, Any] | None) -> Iterator[can.BusABC]:
         yield bus
 
 
+class _LazySession:
+    """The session's persistent lockstep nodes, started at the first lockstep run."""
+
+    def __init__(self, bus_config: dict[str, Any] | None, start_timeout_s: float) -> None:
+        self.bus_config = bus_config
+        self.start_timeout_s = start_timeout_s
+        self.session: Any = None
+
+    def run(self, scenario: Scenario) -> dict[str, Any]:
+        if self.session is None:
+            from aeb_hil.hil_runner.persistent import LockstepSession
+
+            session = LockstepSession(
+                bus_config=self.bus_config, start_timeout_s=self.start_timeout_s
+            )
+            self.session = session.__enter__()
+        return dict(self.session.run(scenario).record)
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.__exit__(None, None, None)
+            self.session = None
+
+
+@pytest.fixture(scope="session")
+def hil_lockstep_session(
+    request: pytest.FixtureRequest, hil_bus_config: dict[str, Any] | None
+) -> Iterator[_LazySession]:
+    """Lockstep nodes (our plant and ECU) shared by the session's runs; stopped at its end."""
+    lazy = _LazySession(hil_bus_config, float(request.config.getoption("--hil-start-timeout")))
+    try:
+        yield lazy
+    finally:
+        lazy.close()
+
+
 @pytest.fixture
 def hil_plant(
-    request: pytest.FixtureRequest, hil_bus_config: dict[str, Any] | None
+    request: pytest.FixtureRequest,
+    hil_bus_config: dict[str, Any] | None,
+    hil_lockstep_session: _LazySession,
 ) -> Callable[..., dict[str, Any]]:
     """Run the plant (and the DUT given by the options) for one scenario: ``hil_plant(scenario)``
-    returns the result record. The plant process is stopped when the run ends or fails."""
+    returns the result record. The plant process is stopped when the run ends or fails (or, in
+    lockstep with our ECU, at the end of the session)."""
     from aeb_hil.hil_runner.sim import run
 
     dut_cmd = request.config.getoption("--hil-dut-cmd")
     external = bool(dut_cmd) or bool(request.config.getoption("--hil-dut-on-bus"))
     timeout = float(request.config.getoption("--hil-start-timeout"))
+    reuse = not external and not request.config.getoption("--hil-process-per-run")
 
     def _run(scenario: Scenario) -> dict[str, Any]:
+        if reuse and scenario.mode == "lockstep":
+            return hil_lockstep_session.run(scenario)
         return run(
             scenario,
             bus_config=hil_bus_config,

@@ -23,6 +23,31 @@ def test_readme_example_passes_with_the_builtin_ecu(pytester: pytest.Pytester) -
     result.assert_outcomes(passed=1)
 
 
+SHARED = """
+def test_again(run_scenario):
+    result = run_scenario(system="radar", field="open", ego_kph=30, target_kph=30)
+    assert result["verdict"] == "PASS", result["verdict_reason"]
+
+
+def test_zz_nodes(hil_lockstep_session, pytestconfig):
+    session = hil_lockstep_session.session
+    if pytestconfig.getoption("--hil-process-per-run"):
+        assert session is None
+    else:
+        assert session.runs == 2 and session.processes_started == 2
+"""
+
+
+@pytest.mark.parametrize("per_run", [False, True])
+def test_lockstep_runs_share_the_sessions_nodes(pytester: pytest.Pytester, per_run: bool) -> None:
+    """Issue 14: a user's lockstep tests with our ECU start one plant and one ECU per session
+    (unless --hil-process-per-run), and the runs pass as they did."""
+    pytester.makepyfile(test_user=README_EXAMPLE + SHARED)
+    extra = ["--hil-process-per-run"] if per_run else []
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", *extra)
+    result.assert_outcomes(passed=3)
+
+
 def test_readme_example_with_a_dut_command(pytester: pytest.Pytester) -> None:
     pytester.makepyfile(test_user=README_EXAMPLE)
     result = pytester.runpytest_subprocess(
