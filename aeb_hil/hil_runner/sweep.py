@@ -258,13 +258,14 @@ def sweep(
         raise HilError(f"-j must be at least 1, got {jobs}")
     items = [s.to_dict() for s in scenarios]
     modes = {s.mode for s in scenarios}
-    if jobs > 1 and modes - {"inprocess"} and not (modes == {"lockstep"} and reuse_nodes):
+    lanes = modes == {"lockstep"} and reuse_nodes and executor == "local"
+    if jobs > 1 and modes - {"inprocess"} and not lanes:
         raise HilError(
-            "realtime runs, and lockstep runs in processes of their own, run one at a time: "
-            "use -j 1"
+            "realtime runs, and lockstep runs in processes of their own or on dask/ray, run one "
+            "at a time: use -j 1 (lockstep on the local executor runs -j N lanes)"
         )
     mapper = {"local": _map_local, "dask": _map_dask, "ray": _map_ray}[executor]
-    if modes == {"lockstep"} and executor == "local" and reuse_nodes:
+    if lanes:
         mapper = _map_lockstep
     bar = None
     callback = progress if callable(progress) else None

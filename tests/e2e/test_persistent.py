@@ -141,3 +141,17 @@ def test_realtime_sweeps_still_run_one_at_a_time(tmp_path: Path) -> None:
     )  # fmt: skip
     assert proc.returncode == 1
     assert "use -j 1" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--mode", "lockstep", "--process-per-run", "-j", "2"],
+        ["--mode", "lockstep", "--executor", "dask", "-j", "2"],
+    ],
+)
+def test_lockstep_in_parallel_only_on_lanes(tmp_path: Path, extra: list[str]) -> None:
+    """Parallel lockstep runs that are not lanes of their own could share one bus (vcan0)."""
+    proc = _sweep(tmp_path / "r.json", *extra)
+    assert proc.returncode == 1
+    assert "use -j 1" in proc.stderr
