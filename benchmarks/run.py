@@ -4,6 +4,8 @@
 
 Sections (docs/benchmarks.md explains each figure and its target):
 
+- ``step``: inprocess cost per 1 kHz step, one Type B run and 21 obstructed cells in one
+  process (``benchmarks/steps.py``; ``--quick``: every 3rd cell);
 - ``sweep``: the paper reproduction, 1,008 inprocess runs at ``-j 2`` (``--quick``: every 10th
   run, 101 runs, and the full sweep's wall time extrapolated from them);
 - ``scaling``: sweep wall time against the number of runs (1, 10, 100, 1,000: the 1,000 point is
@@ -49,12 +51,14 @@ for entry in (str(REPO), str(BENCH_DIR)):
 import lockstep  # noqa: E402
 import numpy as np  # noqa: E402
 import realtime  # noqa: E402
+import steps  # noqa: E402
 import sweeps  # noqa: E402
 
-SECTIONS = ("sweep", "scaling", "lockstep", "realtime", "load", "transport")
+SECTIONS = ("step", "sweep", "scaling", "lockstep", "realtime", "load", "transport")
 
 # targets (docs/benchmarks.md says where each comes from)
 SWEEP_TARGET_S = 60.0
+STEP_TARGET_US = 20.0  # inprocess cost per 1 kHz step
 LOCKSTEP_TARGET_RATIO = 20.0  # stepping only
 LOCKSTEP_RUN_TARGET_RATIO = 8.0  # the whole hil run, start-up included
 LOCKSTEP_STARTUP_TARGET_S = 0.3
@@ -73,6 +77,7 @@ class Plan:
     """How much of each section to run."""
 
     quick: bool
+    step_every: int  # every N-th cell of benchmarks/steps.py
     sweep_every: int  # 1: the full paper sweep
     scaling_counts: tuple[int, ...]
     scaling_reps_small: int  # repetitions of the 1- and 10-run sweeps
@@ -88,6 +93,7 @@ class Plan:
 
 FULL = Plan(
     quick=False,
+    step_every=1,
     sweep_every=1,
     scaling_counts=(1, 10, 100),
     scaling_reps_small=3,
@@ -102,6 +108,7 @@ FULL = Plan(
 )
 QUICK = Plan(
     quick=True,
+    step_every=3,
     sweep_every=10,
     scaling_counts=(1, 10),
     scaling_reps_small=1,
@@ -148,6 +155,10 @@ def _median(values: Sequence[float | None]) -> float | None:
 
 
 # --- sections --------------------------------------------------------------------------------
+def section_step(plan: Plan, ctx: dict[str, Any]) -> dict[str, Any]:
+    return steps.measure(plan.step_every)
+
+
 def section_sweep(plan: Plan, ctx: dict[str, Any]) -> dict[str, Any]:
     scenarios = sweeps.paper_scenarios()
     chosen = sweeps.sample(scenarios, plan.sweep_every)
@@ -439,6 +450,7 @@ def section_transport(plan: Plan, ctx: dict[str, Any]) -> dict[str, Any]:
 
 
 SECTION_FUNCS: dict[str, Callable[[Plan, dict[str, Any]], dict[str, Any]]] = {
+    "step": section_step,
     "sweep": section_sweep,
     "scaling": section_scaling,
     "lockstep": section_lockstep,
@@ -473,6 +485,26 @@ def table_rows(results: dict[str, Any], plan: Plan) -> list[Row]:
             continue
         rows.extend(ROW_FUNCS[name](res, plan))
     return rows
+
+
+def _rows_step(r: dict[str, Any], plan: Plan) -> list[Row]:
+    return [
+        (
+            "one inprocess run (type-b, obstructed, 60/60)",
+            _f(r["single_us_per_step"], ".1f", " µs/step"),
+            f"<= {STEP_TARGET_US:g} µs/step",
+            _verdict(r["single_us_per_step"] <= STEP_TARGET_US),
+            f"{r['single_wall_s']:.2f} s wall for {r['single_steps'] / 1000:.2f} s simulated; "
+            "CPU time",
+        ),
+        (
+            "  inprocess CPU per 1 kHz step",
+            _f(r["us_per_step"], ".1f", " µs/step"),
+            f"<= {STEP_TARGET_US:g} µs/step",
+            _verdict(r["us_per_step"] <= STEP_TARGET_US),
+            f"{r['cells']} obstructed cells, {r['steps']} steps, one process",
+        ),
+    ]
 
 
 def _rows_sweep(r: dict[str, Any], plan: Plan) -> list[Row]:
@@ -776,6 +808,7 @@ def _rows_transport(r: dict[str, Any], plan: Plan) -> list[Row]:
 
 
 ROW_FUNCS: dict[str, Callable[[dict[str, Any], Plan], list[Row]]] = {
+    "step": _rows_step,
     "sweep": _rows_sweep,
     "scaling": _rows_scaling,
     "lockstep": _rows_lockstep,
