@@ -31,31 +31,50 @@ def broker() -> Iterator[BrokerProcess]:
     handle.stop()
 
 
-def _send(url: str, count: int) -> None:
-    with can.Bus(interface="remote", channel=url) as bus:
-        for i in range(count):
-            bus.send(can.Message(arbitration_id=ID, data=bytes([i, 0xA5]), is_extended_id=False))
+# can.logger run with faulthandler on SIGUSR1: a logger that does not stop shows where it is
+LOGGER = (
+    "import faulthandler, runpy, signal, sys; faulthandler.register(signal.SIGUSR1); "
+    "sys.argv[0] = 'can.logger'; runpy.run_module('can.logger', run_name='__main__')"
+)
 
 
 def test_can_logger_records_the_default_bus(broker: BrokerProcess, tmp_path: Path) -> None:
     out = tmp_path / "logged.log"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "can.logger", "-i", "remote", "-c", broker.url, "-f", str(out)],
+        [sys.executable, "-c", LOGGER, "-i", "remote", "-c", broker.url, "-f", str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    sent = 0
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()  # "Connected to RemoteBus: ..." once it is on the bus
         assert "Connected" in line, line + (proc.stderr.read() if proc.stderr else "")
-        _send(broker.url, FRAMES)
-        time.sleep(1.0)  # two OS processes over loopback TCP: let the logger take them
+        # frames until the logger's file buffer has reached the disk: it is in its receive loop
+        # (a SIGINT before that loop is not the Ctrl-C this test is about)
+        deadline = time.monotonic() + 20
+        with can.Bus(interface="remote", channel=broker.url) as bus:
+            while time.monotonic() < deadline and not (out.exists() and out.stat().st_size):
+                for _ in range(FRAMES):
+                    data = sent.to_bytes(2, "big") + b"\xa5"
+                    bus.send(can.Message(arbitration_id=ID, data=data, is_extended_id=False))
+                    sent += 1
+                time.sleep(0.05)
+        assert out.exists() and out.stat().st_size, f"can.logger wrote nothing of {sent} frames"
+        time.sleep(0.5)  # the rest of the frames over loopback TCP
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGUSR1)  # faulthandler: the logger's stacks on stderr
+            time.sleep(1.0)
+            proc.kill()
+            _, err = proc.communicate()
+            pytest.fail(f"can.logger did not stop within 20 s of SIGINT; its stacks: {err}")
     frames = [m for m in read_trace(out) if m.arbitration_id == ID]
-    assert [m.data[0] for m in frames] == list(range(FRAMES))
+    assert [int.from_bytes(m.data[:2], "big") for m in frames] == list(range(sent))
 
 
 def test_can_viewer_shows_the_default_bus(broker: BrokerProcess) -> None:
