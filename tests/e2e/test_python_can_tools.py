@@ -31,9 +31,13 @@ def broker() -> Iterator[BrokerProcess]:
     handle.stop()
 
 
-# can.logger run with faulthandler on SIGUSR1: a logger that does not stop shows where it is
+# can.logger as a terminal starts it: SIGINT is Ctrl-C (KeyboardInterrupt) even when this test
+# runs under a parent that ignores SIGINT (a background job of a shell: Python then leaves it
+# ignored and the logger would never stop); faulthandler on SIGUSR1 shows where a hung one is
 LOGGER = (
-    "import faulthandler, runpy, signal, sys; faulthandler.register(signal.SIGUSR1); "
+    "import faulthandler, runpy, signal, sys; "
+    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "faulthandler.register(signal.SIGUSR1); "
     "sys.argv[0] = 'can.logger'; runpy.run_module('can.logger', run_name='__main__')"
 )
 
