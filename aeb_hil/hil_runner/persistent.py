@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import subprocess
 import tempfile
 import time
 from contextlib import ExitStack
@@ -35,7 +36,7 @@ from typing import Any
 
 from aeb_hil.bus.broker import default_bus_session, session_env
 from aeb_hil.bus.errors import HilError
-from aeb_hil.dbc.secoc import KEY_ENV, KEY_FILE_ENV, STORE_ENV
+from aeb_hil.dbc.secoc import KEY_ENV, KEY_FILE_ENV, STORE_ENV, write_key_file
 from aeb_hil.hil_runner.processes import (
     DUT,
     ECU_MODULE,
@@ -52,7 +53,7 @@ from aeb_hil.hil_runner.processes import (
     _node_command,
     _runner_faults,
     _Watch,
-    _without_token,
+    bus_label,
     remove_stale_run_dirs,
     signal_group,
     tail,
@@ -140,7 +141,7 @@ class LockstepSession:
             signal_group(proc, 15)
             try:
                 proc.wait(timeout=STOP_GRACE_S)
-            except Exception:
+            except subprocess.TimeoutExpired:
                 signal_group(proc, 9)
                 proc.wait()
         if name == DUT:
@@ -176,13 +177,7 @@ class LockstepSession:
 
     def _write_key(self, key: bytes) -> None:
         """The run's key at the one path both nodes read at a run's start (atomic, 0600)."""
-        tmp = self.key_path.with_suffix(".tmp")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        try:
-            os.write(fd, key.hex().encode("ascii"))
-        finally:
-            os.close(fd)
-        os.replace(tmp, self.key_path)
+        os.replace(write_key_file(key, self.workdir), self.key_path)
 
     # -- a run ------------------------------------------------------------------------------
 
@@ -216,9 +211,7 @@ class LockstepSession:
             self._stop(PLANT)
         self.runs += 1
         record = result_record(scenario, truth, dut_faults=faults)
-        record["bus"] = (
-            f"{self.config.get('interface')} {_without_token(self.config.get('channel'))}"
-        )
+        record["bus"] = bus_label(self.config)
         return RunResult(record, truth, None)
 
     def _watch(self, scenario: Scenario, pipe: _ControlPipe) -> _Watch:

@@ -325,8 +325,13 @@ def run_processes(
             count = recorder.count
             invalid += _trace_loss(trace_path)
     record = result_record(scenario, truth, dut_faults=faults, invalid_reasons=invalid)
-    record["bus"] = f"{config.get('interface')} {_without_token(config.get('channel'))}"
+    record["bus"] = bus_label(config)
     return RunResult(record, truth, None if count is None else int(count))
+
+
+def bus_label(config: Mapping[str, Any]) -> str:
+    """``interface channel`` of a run's bus for its result, the broker's token left out."""
+    return f"{config.get('interface')} {_without_token(config.get('channel'))}"
 
 
 def _without_token(channel: object) -> str:
